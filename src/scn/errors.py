@@ -1,0 +1,24 @@
+"""The one exception type the CLI turns into a one-line message and exit code 2."""
+
+
+class ScnError(ValueError):
+    """Bad user input or a missing optional dependency; the message says what is accepted."""
+
+
+def require(module: str, extra: str, what: str) -> None:
+    """Import ``module`` or raise a ScnError naming the pip extra that provides it.
+
+    Args:
+        module: importable module name, e.g. ``"mujoco"``.
+        extra: the ``scn`` extra that installs it, e.g. ``"mujoco"``.
+        what: what needs it, for the message, e.g. ``"HalfCheetah-v5"``.
+    """
+    import importlib
+
+    try:
+        importlib.import_module(module)
+    except ImportError as e:
+        raise ScnError(
+            f"{what} needs the optional dependency '{module}', which is not installed: "
+            f"pip install 'scn[{extra}]'"
+        ) from e

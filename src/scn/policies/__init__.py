@@ -1,0 +1,42 @@
+"""The paper's policy family as Flax modules, spec strings, parameter tools and host inference."""
+
+from scn.policies.heads import Categorical, DiagGaussian
+from scn.policies.inference import InferencePolicy, SumPolicy, numpy_forward, pseudo_scn
+from scn.policies.modules import MLP, SCN, Linear, Locomotor, NatureCNN
+from scn.policies.params import (
+    ParamCount,
+    count_params,
+    load_policy,
+    ravel,
+    read_policy_file,
+    save_policy,
+)
+from scn.policies.policy import ActionSpace, Critic, Policy, make_critic, make_policy
+from scn.policies.specs import PolicySpec, parse_spec
+
+__all__ = [
+    "MLP",
+    "SCN",
+    "ActionSpace",
+    "Categorical",
+    "Critic",
+    "DiagGaussian",
+    "InferencePolicy",
+    "Linear",
+    "Locomotor",
+    "NatureCNN",
+    "ParamCount",
+    "Policy",
+    "PolicySpec",
+    "SumPolicy",
+    "count_params",
+    "load_policy",
+    "make_critic",
+    "make_policy",
+    "numpy_forward",
+    "parse_spec",
+    "pseudo_scn",
+    "ravel",
+    "read_policy_file",
+    "save_policy",
+]

@@ -1,0 +1,162 @@
+"""Host-side inference: numpy in, numpy out, no jit dispatch per step.
+
+A jitted JAX call costs ~70 us to dispatch on the development machine, while the numpy forward of a
+64x64 MLP costs ~10 us (DESIGN section 2; our figures in docs/benchmarks.md), so CPU-simulator
+rollouts call the numpy forward built here. CNN specs (Atari) run a jitted forward instead: their
+convolutions are too slow in numpy and their envs come in batches anyway.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+from scn.errors import ScnError
+from scn.policies.modules import View
+from scn.policies.policy import Params, Policy
+from scn.running_stats import RunningMeanStd
+
+Forward = Callable[[np.ndarray, np.ndarray | None, View], np.ndarray]
+
+
+def _np_tree(params: Params) -> dict[str, Any]:
+    return jax.tree.map(lambda a: np.asarray(a, np.float32), params["params"])
+
+
+def _np_mlp(tree: dict, act: Callable) -> Callable[[np.ndarray], np.ndarray]:
+    n_hidden = sum(1 for k in tree if k.startswith("hidden_"))
+    layers = [(tree[f"hidden_{i}"]["kernel"], tree[f"hidden_{i}"]["bias"]) for i in range(n_hidden)]
+    w_out, b_out = tree["out"]["kernel"], tree["out"].get("bias")
+
+    def forward(x: np.ndarray) -> np.ndarray:
+        for w, b in layers:
+            x = act(x @ w + b)
+        y = x @ w_out
+        return y if b_out is None else y + b_out
+
+    return forward
+
+
+def _np_linear(tree: dict) -> Callable[[np.ndarray], np.ndarray]:
+    kernel, bias = tree["kernel"], tree["bias"]
+    return lambda x: x @ kernel + bias
+
+
+def numpy_forward(policy: Policy, params: Params) -> Forward:
+    """The raw output of ``policy.apply`` as a numpy function ``(obs [B, obs], t [B], view)``.
+
+    Matches the JAX forward to float32 rounding (tested). CNN specs get a jitted JAX forward.
+    """
+    spec = policy.spec
+    if spec.cnn:
+        jitted = jax.jit(policy.apply, static_argnames="view")
+        return lambda obs, t=None, view="full": np.asarray(jitted(params, obs, t, view))
+    body = _np_tree(params)["body"]
+    if spec.kind == "mlp":
+        mlp = _np_mlp(body, np.tanh)
+        return lambda obs, t=None, view="full": mlp(obs)
+    if spec.kind == "linear":
+        lin = _np_linear(body)
+        return lambda obs, t=None, view="full": lin(obs)
+    linear = _np_linear(body["linear"])
+    if spec.kind == "scn":
+        nonlinear = _np_mlp(body["nonlinear"], np.tanh)
+
+        def scn(obs, t=None, view="full"):
+            if view == "linear":
+                return linear(obs)
+            if view == "nonlinear":
+                return nonlinear(obs)
+            return nonlinear(obs) + linear(obs)
+
+        return scn
+    amp, freq, phase = body["amplitude"], body["frequency"], body["phase"]
+
+    def loco(obs, t=None, view="full"):
+        if view == "linear":
+            return linear(obs)
+        t = np.broadcast_to(np.asarray(t, np.float32), obs.shape[:-1])[..., None, None]
+        cpg = np.sum(amp * np.sin(freq * t + phase), axis=-1)
+        return cpg if view == "nonlinear" else cpg + linear(obs)
+
+    return loco
+
+
+class InferencePolicy:
+    """A trained policy as a numpy function: normalise obs, forward, take the deterministic action.
+
+    ``act(obs)`` accepts one observation ``[*obs_shape]`` or a batch ``[B, *obs_shape]`` and
+    returns ``[act]`` / ``[B, act]`` (discrete: an integer / ``[B]``). The deterministic action is
+    the Gaussian mean (PPO / ACKTR), the argmax of the logits, or the ES output clipped to the
+    action space. ``view`` runs SCN-L (``linear``) or SCN-N (``nonlinear``) on the same params.
+    """
+
+    def __init__(self, policy: Policy, params: Params, obs_norm: RunningMeanStd | None = None,
+                 obs_clip: float = 10.0):
+        self.policy = policy
+        self.params = params
+        self.obs_norm = obs_norm
+        self.obs_clip = obs_clip
+        self._forward = numpy_forward(policy, params)
+
+    def raw(self, obs: np.ndarray, t: np.ndarray | float | None = None,
+            view: View = "full") -> np.ndarray:
+        """Network output before post-processing (mean / logits / unclipped ES action)."""
+        if view != "full":
+            self.policy.check_view(view)
+        if t is None and self.policy.needs_time:
+            raise ScnError("loco policies need t, the time since the episode began")
+        obs = np.asarray(obs)
+        single = obs.ndim == len(self.policy.obs_shape)
+        if single:
+            obs = obs[None]
+        if self.obs_norm is not None:
+            obs = self.obs_norm.normalize(obs, self.obs_clip)
+        if not self.policy.spec.cnn:
+            obs = obs.astype(np.float32, copy=False)
+        out = self._forward(obs, None if t is None else np.atleast_1d(t), view)
+        return out[0] if single else out
+
+    def act(self, obs: np.ndarray, t: np.ndarray | float | None = None,
+            view: View = "full") -> np.ndarray:
+        return self.policy.postprocess(self.raw(obs, t, view), np)
+
+    __call__ = act
+
+
+class SumPolicy:
+    """Several trained policies whose raw outputs add up: the paper's pseudo-SCN.
+
+    Each part keeps its own observation normaliser, as it was trained with it.
+    """
+
+    def __init__(self, parts: list[InferencePolicy]):
+        first = parts[0].policy
+        for p in parts[1:]:
+            q = p.policy
+            if (q.obs_shape, q.action, q.head) != (first.obs_shape, first.action, first.head):
+                raise ScnError("policies to sum must share observation shape, action space and "
+                               f"head; got {first.spec.name} and {q.spec.name}")
+        self.parts = parts
+        self.policy = first
+
+    def raw(self, obs: np.ndarray, t=None, view: View = "full") -> np.ndarray:
+        if view != "full":
+            raise ScnError("a summed policy has no module views")
+        return sum(p.raw(obs, t) for p in self.parts)
+
+    def act(self, obs: np.ndarray, t=None, view: View = "full") -> np.ndarray:
+        return self.policy.postprocess(self.raw(obs, t, view), np)
+
+    __call__ = act
+
+
+def pseudo_scn(linear: InferencePolicy, mlp: InferencePolicy) -> SumPolicy:
+    """Pseudo-SCN (paper, learned-structure test 3): a trained Linear plus a trained MLP."""
+    if linear.policy.spec.kind != "linear" or mlp.policy.spec.kind != "mlp":
+        raise ScnError(f"pseudo-SCN sums a linear and an mlp policy, got "
+                       f"{linear.policy.spec.name} and {mlp.policy.spec.name}")
+    return SumPolicy([linear, mlp])

@@ -1,0 +1,126 @@
+"""Parameters: flat-vector view (ES), exact counts, and save / load of a trained policy.
+
+A policy file is one msgpack document (written atomically)::
+
+    {"format": "scn-policy", "version": 1, "scn_version": ..., "spec": "scn-16x16",
+     "algo": "ppo", "obs_shape": [17], "action": {...}, "params": {...},
+     "obs_norm": {"mean", "var", "count"} | None, "obs_clip": 10.0, "metadata": {...}}
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+from flax import serialization
+from jax.flatten_util import ravel_pytree
+
+import scn
+from scn.errors import ScnError
+from scn.policies.inference import InferencePolicy
+from scn.policies.policy import ActionSpace, Params, Policy, make_policy
+from scn.policies.specs import parse_spec
+from scn.running_stats import RunningMeanStd
+
+FORMAT = "scn-policy"
+VERSION = 1
+
+
+def ravel(params: Params) -> tuple[jax.Array, Callable[[jax.Array], Params]]:
+    """Flat ``[n_params]`` vector of all params and the function that rebuilds the tree (ES)."""
+    return ravel_pytree(params)
+
+
+@dataclass(frozen=True)
+class ParamCount:
+    """Exact counts: ``network`` excludes the Gaussian log-std vector, ``log_std`` counts it."""
+
+    network: int
+    log_std: int
+
+    @property
+    def total(self) -> int:
+        return self.network + self.log_std
+
+
+def count_params(policy: Policy) -> ParamCount:
+    """Count params from shapes alone (no arrays are allocated)."""
+    shapes = jax.eval_shape(policy.init, jax.random.key(0))["params"]
+    sizes = {k: sum(int(np.prod(x.shape)) for x in jax.tree.leaves(v)) for k, v in shapes.items()}
+    log_std = sizes.pop("log_std", 0)
+    return ParamCount(sum(sizes.values()), log_std)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
+                obs_norm: RunningMeanStd | None = None, obs_clip: float = 10.0,
+                metadata: dict[str, Any] | None = None) -> None:
+    """Write params + spec + spaces + observation-normaliser state to one file, atomically."""
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "scn_version": scn.__version__,
+        "spec": policy.spec.name,
+        "algo": policy.algo,
+        "obs_shape": list(policy.obs_shape),
+        "action": policy.action.to_dict(),
+        "params": jax.tree.map(np.asarray, params),
+        "obs_norm": None if obs_norm is None else obs_norm.to_dict(),
+        "obs_clip": float(obs_clip),
+        "metadata": metadata or {},
+    }
+    _atomic_write(Path(path), serialization.msgpack_serialize(doc))
+
+
+def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMeanStd | None, dict]:
+    """Parse a policy file into ``(policy, params, obs_norm, doc)``.
+
+    Raises:
+        ScnError: missing, truncated or foreign file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScnError(f"policy file {path} does not exist")
+    try:
+        doc = serialization.msgpack_restore(path.read_bytes())
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise ValueError("not an scn policy file")
+        if doc["version"] > VERSION:
+            raise ValueError(f"written by a newer scn (file version {doc['version']})")
+        policy = make_policy(parse_spec(doc["spec"], doc["algo"]), doc["algo"],
+                             tuple(doc["obs_shape"]), ActionSpace.from_dict(doc["action"]))
+        template = jax.eval_shape(policy.init, jax.random.key(0))
+        params = serialization.from_state_dict(template, doc["params"])
+        if jax.tree.map(np.shape, params) != jax.tree.map(lambda x: tuple(x.shape), template):
+            raise ValueError("parameter shapes do not match the spec")
+    except ScnError:
+        raise
+    except Exception as e:  # msgpack / key / shape errors all mean the same to the user
+        raise ScnError(f"{path} is not a valid scn policy file ({type(e).__name__}: {e})") from e
+    norm = None if doc["obs_norm"] is None else RunningMeanStd.from_dict(doc["obs_norm"])
+    return policy, params, norm, doc
+
+
+def load_policy(path: str | os.PathLike) -> InferencePolicy:
+    """Load a policy file as a numpy-in / numpy-out ``InferencePolicy``."""
+    policy, params, norm, doc = read_policy_file(path)
+    return InferencePolicy(policy, params, norm, doc["obs_clip"])

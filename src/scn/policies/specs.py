@@ -1,0 +1,111 @@
+"""Policy spec strings (``scn-16``, ``mlp-64``, ``linear``, ``loco-16``, ``cnn-scn-8``).
+
+Parsed here and nowhere else.
+
+Grammar::
+
+    spec   := ["cnn-"] body
+    body   := "linear" | "loco" ["-" C] | ("mlp" | "scn") "-" W ("x" W)*
+
+A bare width ``W`` takes the paper's default depth for the trainer family (DESIGN section 4):
+
+* PPO / ACKTR: two hidden layers for both SCN and MLP (``scn-16`` = 16x16, ``mlp-64`` = 64x64);
+* ES: one hidden layer for SCN (``scn-16`` = 16), two for MLP (``mlp-64`` = 64x64);
+* on a Nature-CNN trunk (``cnn-`` prefix, Atari): one hidden layer for both (``cnn-mlp-512``,
+  ``cnn-scn-8``), as in the paper's Atari section.
+
+``WxW...`` gives the widths explicitly and overrides the default depth.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Literal
+
+from scn.errors import ScnError
+
+Algo = Literal["es", "ppo", "acktr"]
+Kind = Literal["mlp", "scn", "linear", "loco"]
+ALGOS: tuple[str, ...] = ("es", "ppo", "acktr")
+DEFAULT_LOCO_COMPONENTS = 16
+
+ACCEPTED = (
+    "accepted: mlp-W, scn-W, explicit widths such as scn-32x32, linear, loco or loco-C, "
+    "each optionally prefixed with cnn- for image observations (e.g. cnn-scn-8)"
+)
+_WIDTHS = re.compile(r"[1-9][0-9]*(x[1-9][0-9]*)*")
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed policy spec.
+
+    Attributes:
+        kind: ``mlp``, ``scn`` (nonlinear MLP stream without output bias + linear stream),
+            ``linear`` (``K s + b``) or ``loco`` (Locomotor Net: sinusoids + linear stream).
+        hidden: hidden-layer widths of the MLP or of SCN's nonlinear stream; ``()`` otherwise.
+        components: number of sinusoids per action dimension (``loco`` only, else 0).
+        cnn: whether a Nature-CNN trunk encodes image observations first.
+    """
+
+    kind: Kind
+    hidden: tuple[int, ...] = ()
+    components: int = 0
+    cnn: bool = False
+
+    @property
+    def name(self) -> str:
+        """Canonical, fully explicit spec string (``scn-16x16``), parseable back to this spec."""
+        if self.kind == "linear":
+            body = "linear"
+        elif self.kind == "loco":
+            body = f"loco-{self.components}"
+        else:
+            body = f"{self.kind}-" + "x".join(str(w) for w in self.hidden)
+        return ("cnn-" if self.cnn else "") + body
+
+
+def default_depth(kind: Kind, algo: Algo, cnn: bool) -> int:
+    """Number of hidden layers a bare width ``kind-W`` gets (paper defaults, DESIGN section 4)."""
+    if cnn:
+        return 1
+    if algo == "es" and kind == "scn":
+        return 1
+    return 2
+
+
+def parse_spec(text: str, algo: Algo) -> PolicySpec:
+    """Parse a spec string for a trainer family.
+
+    Raises:
+        ScnError: for an unknown algo or a malformed spec, naming what is accepted.
+    """
+    if algo not in ALGOS:
+        raise ScnError(f"unknown algo {algo!r}: accepted: {', '.join(ALGOS)}")
+    raw = text.strip().lower()
+    cnn = raw.startswith("cnn-")
+    body = raw[4:] if cnn else raw
+    if body == "linear":
+        return PolicySpec("linear", cnn=cnn)
+    if body == "loco":
+        return PolicySpec("loco", components=DEFAULT_LOCO_COMPONENTS, cnn=cnn)
+    kind, sep, arg = body.partition("-")
+    if kind not in ("mlp", "scn", "loco"):
+        raise ScnError(f"unknown policy spec {text!r}: {ACCEPTED}")
+    if not sep or not arg:
+        raise ScnError(f"malformed policy spec {text!r}: '{kind}-' needs a size; {ACCEPTED}")
+    if not _WIDTHS.fullmatch(arg):
+        raise ScnError(
+            f"malformed policy spec {text!r}: sizes must be positive integers joined by 'x'; "
+            f"{ACCEPTED}"
+        )
+    sizes = tuple(int(w) for w in arg.split("x"))
+    if kind == "loco":
+        if len(sizes) != 1:
+            raise ScnError(f"malformed policy spec {text!r}: loco takes one size, the number of "
+                           f"sinusoids (loco-16); {ACCEPTED}")
+        return PolicySpec("loco", components=sizes[0], cnn=cnn)
+    if len(sizes) == 1:
+        sizes = sizes * default_depth(kind, algo, cnn)
+    return PolicySpec(kind, hidden=sizes, cnn=cnn)

@@ -1,0 +1,1 @@
+"""Trainers (ES, PPO, ACKTR): pure jitted learners plus collectors."""
