@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
 
 from scn.errors import ScnError
+from scn.trainers.ppo import PPOConfig
 
 
 @dataclass(frozen=True)
@@ -100,8 +102,132 @@ class DemoCmd:
         run_demo(DemoConfig(generations=self.generations, seed=self.seed))
 
 
+@dataclass(frozen=True)
+class TrainCmd:
+    """Train a policy and write a run directory (config, CSV and TensorBoard logs, checkpoints,
+    policy.scn, summary.json). An existing directory is continued with --resume, never overwritten.
+    """
+
+    env: str
+    """Env id, e.g. HalfCheetah-v5."""
+    algo: Literal["ppo", "es", "acktr"] = "ppo"
+    """Trainer."""
+    policy: str = "scn-16"
+    """Policy spec: scn-16, mlp-64, mlp-16, linear, loco-16, scn-32x32, ..."""
+    seed: int = 1
+    """Seed of every random stream (the paper uses seeds 1..5)."""
+    total_timesteps: int = 2_000_000
+    """Training budget in env steps (the paper: 2M)."""
+    out: str | None = None
+    """Run directory; default runs/ENV/ALGO/POLICY/seed-N."""
+    resume: bool = False
+    """Continue the run in --out from its last checkpoint."""
+    backend: Literal["gymnasium", "envpool"] = "gymnasium"
+    """Host env backend (envpool: faster C++ envs; resumed runs restart their episodes)."""
+    checkpoint_every: int = 10
+    """Checkpoint every N iterations (and at the end)."""
+    progress: bool = True
+    """Show a progress bar."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters (Baselines ppo2 MuJoCo defaults)."""
+
+    def out_dir(self) -> Path:
+        if self.out is not None:
+            return Path(self.out)
+        return Path("runs") / self.env.replace("/", "_") / self.algo / self.policy / \
+            f"seed-{self.seed}"
+
+    def run(self) -> None:
+        if self.algo != "ppo":
+            raise ScnError(f"--algo {self.algo} is not available in this version: accepted: ppo")
+        from scn.trainers.ppo import RunSpec, train_ppo
+
+        spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
+                       self.checkpoint_every)
+        out = self.out_dir()
+        with progress_bar(self.progress) as report:
+            summary = train_ppo(spec, self.ppo, str(out), self.resume, report)
+        print(f"{out}: {summary['timesteps']} steps, {summary['episodes']} episodes, "
+              f"final reward {summary['final_reward']:.1f}, average episodic reward "
+              f"{summary['average_episodic_reward']:.1f}, {summary['steps_per_second']:.0f} steps/s")
+
+
+class progress_bar:  # noqa: N801 (used as a context manager)
+    """A rich progress bar fed by the trainers' per-iteration callback."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+
+    def __enter__(self):
+        if not self.enabled:
+            return None
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.bar = Progress(TextColumn("{task.completed:>9,.0f}/{task.total:,.0f} steps"),
+                            BarColumn(), TextColumn("{task.fields[sps]:>6.0f} steps/s"),
+                            TextColumn("return {task.fields[ret]}"), TimeRemainingColumn())
+        self.bar.start()
+        self.task = None
+        return self.report
+
+    def report(self, info: dict) -> None:
+        ret = info["recent_return"]
+        ret = f"{ret:8.1f}" if ret != "" else "       -"
+        if self.task is None:
+            self.task = self.bar.add_task("train", total=info["total"], sps=0.0, ret=ret)
+        self.bar.update(self.task, completed=info["timesteps"], sps=info["sps"], ret=ret)
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self.bar.stop()
+        return False
+
+
+@dataclass(frozen=True)
+class EvalCmd:
+    """Run a trained policy deterministically (the Gaussian mean), optionally with test-time
+    Gaussian noise on actions or observations, or with one SCN stream alone (SCN-L / SCN-N).
+    """
+
+    run_dir: tyro.conf.Positional[str]
+    """A finished run directory."""
+    episodes: int = 10
+    """Evaluation episodes (reset seeds seed, seed+1, ...)."""
+    action_noise: float = 0.0
+    """Std of Gaussian noise added to each action (before clipping to the bounds)."""
+    obs_noise: float = 0.0
+    """Std of Gaussian noise added to each raw observation."""
+    module: Literal["full", "linear", "nonlinear"] = "full"
+    """SCN stream(s) to run: full, linear (SCN-L) or nonlinear (SCN-N)."""
+    seed: int = 0
+    """Seed of the evaluation episodes and the noise."""
+    json: bool = False
+    """Print JSON."""
+
+    def run(self) -> None:
+        from scn.evaluate import evaluate, load_run
+
+        if self.seed < 0:
+            raise ScnError("--seed must be non-negative")
+        policy, config = load_run(self.run_dir)
+        res = evaluate(policy, config["env_id"], self.episodes, self.action_noise, self.obs_noise,
+                       self.module, self.seed)
+        out = {"run_dir": self.run_dir, "env_id": config["env_id"], "policy": config["policy"],
+               "module": self.module, "action_noise": self.action_noise,
+               "obs_noise": self.obs_noise, "episodes": self.episodes, "mean_return": res.mean,
+               "std_return": res.std, "returns": res.returns}
+        if self.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print(f"{config['env_id']} {config['policy']} ({self.module}): return "
+                  f"{res.mean:.1f} +- {res.std:.1f} over {self.episodes} episodes "
+                  f"(action noise {self.action_noise}, obs noise {self.obs_noise})")
+
+
 Command = (
-    Annotated[ParamsCmd, tyro.conf.subcommand("params")]
+    Annotated[TrainCmd, tyro.conf.subcommand("train")]
+    | Annotated[EvalCmd, tyro.conf.subcommand("eval")]
+    | Annotated[ParamsCmd, tyro.conf.subcommand("params")]
     | Annotated[DemoCmd, tyro.conf.subcommand("demo")]
 )
 

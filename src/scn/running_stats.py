@@ -29,21 +29,33 @@ class RunningMeanStd(NamedTuple):
         return RunningMeanStd(np.zeros(shape, np.float64), np.ones(shape, np.float64), epsilon)
 
     def update(self, x) -> RunningMeanStd:
-        """Add a batch ``x: [N, *shape]``."""
-        return self.merge(RunningMeanStd(x.mean(axis=0), x.var(axis=0), x.shape[0]))
+        """Add a batch ``x: [N, *shape]``.
+
+        Written with few array operations: host rollouts call it once per env step.
+        """
+        n = x.shape[0]
+        if n == 1:
+            b_mean, b_var = x[0], 0.0
+        else:
+            b_mean = x.sum(axis=0) / n
+            b_var = ((x - b_mean) ** 2).sum(axis=0) / n
+        return self.merge(RunningMeanStd(b_mean, b_var, n))
 
     def merge(self, other: RunningMeanStd) -> RunningMeanStd:
         """Statistics of the union of both sample sets."""
         total = self.count + other.count
         delta = other.mean - self.mean
         mean = self.mean + delta * (other.count / total)
-        m2 = self.var * self.count + other.var * other.count + delta**2 * (
+        m2 = self.var * self.count + other.var * other.count + delta * delta * (
             self.count * other.count / total)
         return RunningMeanStd(mean, m2 / total, total)
 
     def normalize(self, x, clip: float = 10.0, epsilon: float = 1e-8):
         """``clip((x - mean) / sqrt(var + eps), -clip, clip)``."""
-        return ((x - self.mean) / (self.var + epsilon) ** 0.5).clip(-clip, clip)
+        z = (x - self.mean) / (self.var + epsilon) ** 0.5
+        if isinstance(z, np.ndarray):  # np.minimum/maximum: a third of ndarray.clip's overhead
+            return np.minimum(np.maximum(z, -clip), clip)
+        return z.clip(-clip, clip)
 
     def to_dict(self) -> dict:
         return {"mean": np.asarray(self.mean), "var": np.asarray(self.var),

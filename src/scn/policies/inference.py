@@ -85,6 +85,15 @@ def numpy_forward(policy: Policy, params: Params) -> Forward:
     return loco
 
 
+def numpy_critic(critic, params: Params) -> Callable[[np.ndarray], np.ndarray]:
+    """A ``Critic``'s value as a numpy function ``[B, *obs] -> [B]`` (jitted for CNN critics)."""
+    if critic.cnn:
+        jitted = jax.jit(critic.apply)
+        return lambda obs: np.asarray(jitted(params, obs))
+    head = _np_mlp(_np_tree(params)["head"], np.tanh)
+    return lambda obs: head(obs)[..., 0]
+
+
 class InferencePolicy:
     """A trained policy as a numpy function: normalise obs, forward, take the deterministic action.
 

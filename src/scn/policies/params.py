@@ -10,7 +10,6 @@ A policy file is one msgpack document (written atomically)::
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from jax.flatten_util import ravel_pytree
 
 import scn
 from scn.errors import ScnError
+from scn.fileio import atomic_write
 from scn.policies.inference import InferencePolicy
 from scn.policies.policy import ActionSpace, Params, Policy, make_policy
 from scn.policies.specs import parse_spec
@@ -57,20 +57,6 @@ def count_params(policy: Policy) -> ParamCount:
     return ParamCount(sum(sizes.values()), log_std)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
                 obs_norm: RunningMeanStd | None = None, obs_clip: float = 10.0,
                 metadata: dict[str, Any] | None = None) -> None:
@@ -88,7 +74,7 @@ def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
         "obs_clip": float(obs_clip),
         "metadata": metadata or {},
     }
-    _atomic_write(Path(path), serialization.msgpack_serialize(doc))
+    atomic_write(path, serialization.msgpack_serialize(doc))
 
 
 def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMeanStd | None, dict]:

@@ -1,0 +1,1 @@
+"""Run directories, sweeps, experiment sets and reports."""

@@ -1,0 +1,207 @@
+"""The run directory: the unit of record of every training run (DESIGN section 3).
+
+```
+DIR/
+  config.json      everything needed to rerun it, plus package version and git commit
+  progress.csv     one row per iteration
+  episodes.csv     every finished training episode: timesteps, return, length
+  checkpoints/     latest.ckpt (every N iterations, atomic) and final.ckpt
+  policy.scn       the trained policy (scn.policies.load_policy), written at the end
+  summary.json     written last: average episodic reward, final reward (last 100), wall, SPS
+  events.*         TensorBoard
+```
+
+A directory that exists is never overwritten: ``resume=True`` continues it from its last checkpoint
+(CSV rows and TensorBoard events written after that checkpoint are dropped, so a resumed run's logs
+equal an uninterrupted run's), anything else is refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from flax import serialization
+
+import scn
+from scn.errors import ScnError
+from scn.fileio import atomic_write
+
+CKPT_FORMAT = "scn-checkpoint"
+EPISODE_FIELDS = ("timesteps", "return", "length")
+# config keys that may differ between the original run and its resumption
+_VOLATILE = ("scn_version", "git_commit")
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, cwd=Path(__file__).parent)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def episode_stats(returns: list[float]) -> dict[str, float]:
+    """The paper's metrics: average over all episodes, final = mean of the last 100."""
+    if not returns:
+        return {"average_episodic_reward": math.nan, "final_reward": math.nan}
+    return {"average_episodic_reward": float(np.mean(returns)),
+            "final_reward": float(np.mean(returns[-100:]))}
+
+
+class RunDir:
+    """Create or resume a run directory and write its logs, checkpoints and summary.
+
+    Args:
+        path: the run directory.
+        config: JSON-serialisable run configuration (written to config.json; on resume it must
+            equal the stored one).
+        resume: continue an existing directory instead of creating a new one.
+    """
+
+    def __init__(self, path: str | os.PathLike, config: dict[str, Any], resume: bool = False):
+        self.path = Path(path)
+        self.config = {**config, "scn_version": scn.__version__, "git_commit": git_commit()}
+        self.ckpt_dir = self.path / "checkpoints"
+        self.latest = self.ckpt_dir / "latest.ckpt"
+        if resume:
+            self._check_resumable()
+        else:
+            self._create()
+        self.episode_returns: list[float] = []
+        self._files: dict[str, io.TextIOWrapper] = {}
+        self._progress_fields: list[str] | None = None
+        self.tb = None
+
+    # -- creation and resumption -------------------------------------------------------------
+    def _create(self) -> None:
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise ScnError(f"run directory {self.path} already exists; pass --resume to continue "
+                           "it, or choose another --out")
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.ckpt_dir.mkdir()
+        atomic_write(self.path / "config.json",
+                      json.dumps(self.config, indent=2, sort_keys=True).encode())
+
+    def _check_resumable(self) -> None:
+        cfg_path = self.path / "config.json"
+        if not cfg_path.is_file():
+            raise ScnError(f"cannot resume {self.path}: it is not a run directory (no config.json)")
+        try:
+            stored = json.loads(cfg_path.read_text())
+        except json.JSONDecodeError as e:
+            raise ScnError(f"cannot resume {self.path}: config.json is corrupt ({e})") from e
+        old, new = _flatten(stored), _flatten(self.config)
+        diff = sorted(k for k in set(old) | set(new) if k.split(".")[0] not in _VOLATILE
+                      and old.get(k) != new.get(k))
+        if diff:
+            shown = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff[:4])
+            raise ScnError(f"cannot resume {self.path}: it was started with other settings "
+                           f"({shown})")
+
+    @property
+    def finished(self) -> bool:
+        return (self.path / "summary.json").is_file()
+
+    # -- logs --------------------------------------------------------------------------------
+    def open_logs(self, checkpoint: dict | None) -> None:
+        """Open CSVs and TensorBoard; on resume, cut them back to the checkpoint's state."""
+        offsets = {} if checkpoint is None else checkpoint["logs"]
+        for name in ("progress.csv", "episodes.csv"):
+            path = self.path / name
+            if path.exists():
+                with open(path, "r+b") as f:
+                    f.truncate(int(offsets.get(name, 0)))
+            self._files[name] = open(path, "a", newline="")  # noqa: SIM115 (closed in close())
+        if self._files["episodes.csv"].tell() == 0:
+            csv.writer(self._files["episodes.csv"]).writerow(EPISODE_FIELDS)
+        else:
+            with open(self.path / "episodes.csv", newline="") as f:
+                self.episode_returns = [float(r["return"]) for r in csv.DictReader(f)]
+        if self._files["progress.csv"].tell() > 0:
+            with open(self.path / "progress.csv", newline="") as f:
+                self._progress_fields = next(csv.reader(f))
+        from tensorboardX import SummaryWriter
+
+        purge = None if checkpoint is None else int(checkpoint["timesteps"])
+        self.tb = SummaryWriter(str(self.path), purge_step=purge, flush_secs=30)
+
+    def log_episodes(self, rows: list[tuple[int, float, int]]) -> None:
+        """``(global timesteps at episode end, return, length)`` per finished episode."""
+        writer = csv.writer(self._files["episodes.csv"])
+        for step, ret, length in rows:
+            writer.writerow((step, repr(float(ret)), length))
+            self.tb.add_scalar("charts/episodic_return", ret, step)
+            self.tb.add_scalar("charts/episodic_length", length, step)
+            self.episode_returns.append(float(ret))
+
+    def log_progress(self, row: dict[str, Any], scalars: dict[str, float], step: int) -> None:
+        """One ``progress.csv`` row, and namespaced TensorBoard scalars (``losses/...``)."""
+        f = self._files["progress.csv"]
+        if self._progress_fields is None:
+            self._progress_fields = list(row)
+            csv.writer(f).writerow(self._progress_fields)
+        csv.writer(f).writerow([row.get(k, "") for k in self._progress_fields])
+        for k, v in scalars.items():
+            self.tb.add_scalar(k, v, step)
+        for fh in self._files.values():
+            fh.flush()
+
+    # -- checkpoints -------------------------------------------------------------------------
+    def save_checkpoint(self, state: dict[str, Any], timesteps: int, final: bool = False) -> None:
+        """Write ``state`` (pytrees, arrays, numbers, strings) atomically to latest.ckpt."""
+        for fh in self._files.values():
+            fh.flush()
+        doc = {"format": CKPT_FORMAT, "version": 1, "timesteps": int(timesteps),
+               "logs": {name: fh.tell() for name, fh in self._files.items()}, "state": state}
+        data = serialization.msgpack_serialize(doc)
+        atomic_write(self.latest, data)
+        if final:
+            atomic_write(self.ckpt_dir / "final.ckpt", data)
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The latest checkpoint, or None when the run has none yet."""
+        if not self.latest.exists():
+            return None
+        try:
+            doc = serialization.msgpack_restore(self.latest.read_bytes())
+            if not isinstance(doc, dict) or doc.get("format") != CKPT_FORMAT:
+                raise ValueError("not an scn checkpoint")
+            doc["timesteps"], doc["logs"], doc["state"]
+        except Exception as e:
+            raise ScnError(f"cannot resume {self.path}: checkpoint {self.latest} is corrupt or "
+                           f"truncated ({type(e).__name__}: {e}); nothing was changed") from e
+        return doc
+
+    # -- end ---------------------------------------------------------------------------------
+    def write_summary(self, summary: dict[str, Any]) -> dict[str, Any]:
+        summary = {**summary, **episode_stats(self.episode_returns),
+                   "episodes": len(self.episode_returns), "status": "finished"}
+        atomic_write(self.path / "summary.json", json.dumps(summary, indent=2).encode())
+        return summary
+
+    def close(self) -> None:
+        for fh in self._files.values():
+            fh.close()
+        self._files = {}
+        if self.tb is not None:
+            self.tb.close()
+            self.tb = None

@@ -1,0 +1,210 @@
+"""Host-side vector envs for CPU simulators, behind one small interface.
+
+Both backends step ``num_envs`` envs with one call, reset finished episodes in the same step (the
+returned observation is then the first one of the new episode, as in Baselines), and report
+finished episodes with their raw return and length.
+
+* ``GymnasiumEnvs``: a Python loop over Gymnasium envs. Every episode is reset with a seed drawn
+  from our own generator and the actions since that reset are recorded, so ``state_dict`` /
+  ``load_state_dict`` rebuild the exact simulator state by replay: a resumed run continues bit for
+  bit (deterministic simulators, same machine).
+* ``EnvpoolEnvs``: envpool's C++ threads (``--backend envpool``). envpool fixes its seeds at
+  creation and has no state access, so a resumed run starts fresh episodes (documented).
+
+The JAX-native path (a jitted ``lax.scan`` over a functional env's ``reset`` / ``step``) is the
+other collector; trainers branch on ``isinstance(env, HostEnvs)``.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from scn.envs import make_env
+from scn.errors import ScnError, require
+
+Backend = Literal["gymnasium", "envpool"]
+BACKENDS = ("gymnasium", "envpool")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """A finished training episode."""
+
+    env_index: int
+    ret: float
+    length: int
+
+
+class HostEnvs(ABC):
+    """Interface of the host backends; see the module docstring."""
+
+    num_envs: int
+    observation_space: gym.Space
+    action_space: gym.Space
+    dt: float  # seconds per env step (Locomotor time input)
+    exact_resume: bool
+
+    _lengths: np.ndarray
+
+    @abstractmethod
+    def reset(self) -> np.ndarray:
+        """Start every env; ``[N, *obs]``."""
+
+    @abstractmethod
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Episode]]:
+        """``actions [N, ...]`` -> ``(obs [N, *obs], rewards [N], dones [N], finished episodes)``."""
+
+    def episode_time(self) -> np.ndarray:
+        """Seconds since each env's episode began, ``[N]``."""
+        return self._lengths * self.dt
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """What ``load_state_dict`` needs to rebuild the envs' current state."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> np.ndarray:
+        """Restore a ``state_dict``; returns the current observations ``[N, *obs]``."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the simulators."""
+
+
+def _dt(env: gym.Env) -> float:
+    return float(getattr(env.unwrapped, "dt", 1.0))
+
+
+class GymnasiumEnvs(HostEnvs):
+    exact_resume = True
+
+    def __init__(self, env_id: str, num_envs: int, seed: int):
+        self.envs = [make_env(env_id) for _ in range(num_envs)]
+        self.num_envs = num_envs
+        self.observation_space = self.envs[0].observation_space
+        self.action_space = self.envs[0].action_space
+        self.dt = _dt(self.envs[0])
+        self._obs_shape = self.observation_space.shape
+        self._rng = np.random.default_rng(seed)
+        self._seeds = [0] * num_envs
+        self._actions: list[list] = [[] for _ in range(num_envs)]
+        self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, np.int64)
+
+    def _reset_one(self, i: int) -> np.ndarray:
+        self._seeds[i] = int(self._rng.integers(2**31))
+        self._actions[i] = []
+        self._returns[i], self._lengths[i] = 0.0, 0
+        return self.envs[i].reset(seed=self._seeds[i])[0]
+
+    def reset(self) -> np.ndarray:
+        return np.stack([self._reset_one(i) for i in range(self.num_envs)])
+
+    def step(self, actions):
+        obs, rewards = np.empty((self.num_envs, *self._obs_shape)), np.zeros(self.num_envs)
+        dones, episodes = np.zeros(self.num_envs, bool), []
+        for i, (env, action) in enumerate(zip(self.envs, actions, strict=True)):
+            o, r, terminated, truncated, _ = env.step(action)
+            self._actions[i].append(action)
+            self._returns[i] += r
+            self._lengths[i] += 1
+            rewards[i] = r
+            if terminated or truncated:
+                dones[i] = True
+                episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i])))
+                o = self._reset_one(i)
+            obs[i] = o
+        return obs, rewards, dones, episodes
+
+    def state_dict(self):
+        return {
+            "rng": json.dumps(self._rng.bit_generator.state),
+            "seeds": list(self._seeds),
+            "actions": [np.asarray(a) for a in self._actions],
+        }
+
+    def load_state_dict(self, state):
+        self._rng.bit_generator.state = json.loads(state["rng"])
+        obs = []
+        for i, env in enumerate(self.envs):
+            self._seeds[i] = int(state["seeds"][i])
+            o = env.reset(seed=self._seeds[i])[0]
+            actions = list(state["actions"][i])
+            self._actions[i], self._returns[i], self._lengths[i] = [], 0.0, 0
+            for action in actions:  # replay the episode in progress
+                o, r, terminated, truncated, _ = env.step(action)
+                if terminated or truncated:
+                    raise ScnError("replaying the checkpointed episode ended it early: the "
+                                   "simulator is not deterministic here, cannot resume exactly")
+                self._actions[i].append(action)
+                self._returns[i] += r
+                self._lengths[i] += 1
+            obs.append(o)
+        return np.stack(obs)
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+
+
+class EnvpoolEnvs(HostEnvs):
+    exact_resume = False
+
+    def __init__(self, env_id: str, num_envs: int, seed: int):
+        require("envpool", "envpool", "--backend envpool")
+        import envpool
+
+        if env_id not in envpool.list_all_envs():
+            raise ScnError(f"envpool has no task {env_id!r}; use --backend gymnasium")
+        self.env = envpool.make_gymnasium(env_id, num_envs=num_envs, seed=seed)
+        self.num_envs = num_envs
+        self.observation_space = self.env.observation_space
+        self.action_space = self.env.action_space
+        self.dt = _dt(make_env(env_id))
+        self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, np.int64)
+
+    def reset(self):
+        self._returns[:], self._lengths[:] = 0.0, 0
+        return self.env.reset()[0]
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, _ = self.env.step(np.asarray(actions))
+        dones = terminated | truncated
+        self._returns += rewards
+        self._lengths += 1
+        episodes = [Episode(int(i), float(self._returns[i]), int(self._lengths[i]))
+                    for i in np.flatnonzero(dones)]
+        if episodes:
+            # envpool resets on the *next* step; reset now so the returned obs starts the new
+            # episode, as with the gymnasium backend.
+            ids = np.flatnonzero(dones)
+            obs = obs.copy()
+            obs[ids] = self.env.reset(env_id=ids)[0]
+            self._returns[ids], self._lengths[ids] = 0.0, 0
+        return obs, rewards, dones, episodes
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        return self.reset()
+
+    def close(self):
+        self.env.close()
+
+
+def make_host_envs(env_id: str, num_envs: int, seed: int, backend: Backend = "gymnasium") -> HostEnvs:
+    if num_envs < 1:
+        raise ScnError(f"--num-envs must be at least 1, got {num_envs}")
+    if backend == "gymnasium":
+        return GymnasiumEnvs(env_id, num_envs, seed)
+    if backend == "envpool":
+        return EnvpoolEnvs(env_id, num_envs, seed)
+    raise ScnError(f"unknown backend {backend!r}: accepted: {', '.join(BACKENDS)}")

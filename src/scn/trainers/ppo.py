@@ -1,0 +1,396 @@
+"""PPO (Schulman et al. 2017) with OpenAI Baselines ppo2's MuJoCo defaults (DESIGN section 4).
+
+Reads top to bottom: config, loss, the jitted update (GAE, then ``lax.scan`` over epochs and
+minibatches: one XLA call per iteration), host collection (numpy policy and critic, no jit per
+step), and the training loop with logging, checkpoints and resume.
+
+Every policy spec gets the same separate 2x64 tanh critic, so comparisons vary the policy alone.
+Observations and rewards are normalised as Baselines' ``VecNormalize`` does; both running
+statistics are part of the checkpointed trainer state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import serialization
+
+from scn.errors import ScnError
+from scn.experiments.runs import RunDir
+from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
+from scn.running_stats import RunningMeanStd
+from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
+from scn.trainers.common import explained_variance, gae, linear_schedule
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters; defaults are Baselines ppo2's MuJoCo settings."""
+
+    num_envs: int = 1
+    """Parallel envs (Baselines MuJoCo: 1)."""
+    num_steps: int = 2048
+    """Steps per env per iteration."""
+    num_minibatches: int = 32
+    """Minibatches per epoch."""
+    update_epochs: int = 10
+    """Epochs over each batch."""
+    learning_rate: float = 3e-4
+    """Adam step size at the start."""
+    anneal_lr: bool = True
+    """Anneal the step size linearly to 0 over the run."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_coef: float = 0.2
+    """Surrogate clipping range (also the value clipping range, as in ppo2)."""
+    clip_vloss: bool = True
+    """Clip the value loss around the old value predictions."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    norm_obs: bool = True
+    """Normalise observations with running statistics."""
+    norm_reward: bool = True
+    """Scale rewards by the running std of the discounted return."""
+    clip_obs: float = 10.0
+    """Clip normalised observations to +-clip_obs."""
+    clip_reward: float = 10.0
+    """Clip scaled rewards to +-clip_reward."""
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    def check(self) -> None:
+        if self.num_envs < 1 or self.num_steps < 1 or self.update_epochs < 1:
+            raise ScnError("--num-envs, --num-steps and --update-epochs must be at least 1")
+        if self.num_minibatches < 1 or self.batch_size % self.num_minibatches:
+            raise ScnError(f"--num-minibatches ({self.num_minibatches}) must divide num_envs x "
+                           f"num_steps ({self.batch_size})")
+        if not self.learning_rate > 0:
+            raise ScnError(f"--learning-rate must be positive, got {self.learning_rate}")
+
+
+class Batch(NamedTuple):
+    """One iteration's rollout, ``[T, N, ...]``: normalised obs, scaled rewards.
+
+    Values and the behaviour policy's log-probs are not collected per step: the update computes
+    them in one batched call with the same params the rollout used (same numbers, no per-step cost).
+    """
+
+    obs: jax.Array
+    times: jax.Array  # seconds since episode start (Locomotor input)
+    actions: jax.Array
+    rewards: jax.Array
+    dones: jax.Array
+    last_obs: jax.Array  # [N, *obs], the observation after the last step
+
+
+class PPOState(NamedTuple):
+    params: dict  # {"policy": ..., "critic": ...}
+    opt_state: Any
+    key: jax.Array  # raw uint32 key data (serialisable)
+
+
+# -- loss and update (pure, jitted) ------------------------------------------------------------
+def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
+    """Clipped surrogate + clipped value loss - entropy bonus, Baselines ppo2 (paper eq. 7)."""
+    dist = policy.dist(params["policy"], mb["obs"], mb["times"])
+    logp = dist.log_prob(mb["actions"])
+    log_ratio = logp - mb["logp"]
+    ratio = jnp.exp(log_ratio)
+    adv = mb["advantages"]
+    if cfg.norm_adv:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg_loss = jnp.maximum(-adv * ratio,
+                          -adv * jnp.clip(ratio, 1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+    value = critic.apply(params["critic"], mb["obs"])
+    v_loss = (value - mb["returns"]) ** 2
+    if cfg.clip_vloss:
+        clipped = mb["values"] + jnp.clip(value - mb["values"], -cfg.clip_coef, cfg.clip_coef)
+        v_loss = jnp.maximum(v_loss, (clipped - mb["returns"]) ** 2)
+    v_loss = 0.5 * v_loss.mean()
+    entropy = dist.entropy().mean()
+    loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+    metrics = {
+        "losses/policy_loss": pg_loss,
+        "losses/value_loss": v_loss,
+        "losses/entropy": entropy,
+        "losses/approx_kl": ((ratio - 1) - log_ratio).mean(),
+        "losses/clipfrac": (jnp.abs(ratio - 1) > cfg.clip_coef).mean(),
+        "losses/loss": loss,
+    }
+    return loss, metrics
+
+
+def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
+    """The whole PPO update of one iteration as one jitted function ``(state, batch) -> ...``."""
+    mb_size = cfg.batch_size // cfg.num_minibatches
+    grad_fn = jax.grad(ppo_loss, has_aux=True)
+
+    def minibatch_step(carry, mb):
+        params, opt_state = carry
+        grads, metrics = grad_fn(params, mb, policy, critic, cfg)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), metrics
+
+    def epoch(carry, key, data):
+        perm = jax.random.permutation(key, cfg.batch_size)
+        mbs = jax.tree.map(lambda x: x[perm].reshape(cfg.num_minibatches, mb_size, *x.shape[1:]),
+                           data)
+        return jax.lax.scan(minibatch_step, carry, mbs)
+
+    @jax.jit
+    def update(state: PPOState, batch: Batch):
+        pi_params, v_params = state.params["policy"], state.params["critic"]
+        values = critic.apply(v_params, batch.obs)
+        last_value = critic.apply(v_params, batch.last_obs)
+        logp = policy.dist(pi_params, batch.obs, batch.times).log_prob(batch.actions)
+        advantages, returns = gae(batch.rewards, values, batch.dones, last_value, cfg.gamma,
+                                  cfg.gae_lambda)
+        flat = lambda x: x.reshape(cfg.batch_size, *x.shape[2:])  # noqa: E731
+        data = {"obs": flat(batch.obs), "times": flat(batch.times),
+                "actions": flat(batch.actions), "logp": flat(logp), "values": flat(values),
+                "advantages": flat(advantages), "returns": flat(returns)}
+        keys = jax.random.split(jax.random.wrap_key_data(state.key), cfg.update_epochs + 1)
+        (params, opt_state), metrics = jax.lax.scan(
+            lambda c, k: epoch(c, k, data), (state.params, state.opt_state), keys[1:])
+        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics["losses/explained_variance"] = explained_variance(values, returns)
+        return PPOState(params, opt_state, jax.random.key_data(keys[0])), metrics
+
+    return update
+
+
+# -- host collection ---------------------------------------------------------------------------
+class HostAgent:
+    """Per-step work on the host: normalise obs, numpy policy forward, sample, scale reward.
+
+    Every step runs a handful of small numpy operations; this loop is what the simulator's step
+    rate is compared against (docs/benchmarks.md).
+    """
+
+    def __init__(self, policy: Policy, cfg: PPOConfig, num_envs: int, seed: int):
+        self.policy, self.cfg = policy, cfg
+        self.obs_rms = RunningMeanStd.zeros(policy.obs_shape)
+        # scalar statistics as Python floats: much cheaper than 0-d arrays, once per step
+        self.ret_rms = RunningMeanStd(0.0, 1.0, 1e-4)
+        self.ret = np.zeros(num_envs)  # running discounted return, for reward scaling
+        self.rng = np.random.default_rng(seed)
+
+    def set_params(self, policy_params) -> None:
+        self._pi = numpy_forward(self.policy, policy_params)
+        if self.policy.head == "gaussian":
+            self._std = np.exp(np.asarray(policy_params["params"]["log_std"], np.float64))
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """Update the obs statistics with raw ``obs [N, *obs]``; return the normalised float32."""
+        if not self.cfg.norm_obs:
+            return obs.astype(np.float32)
+        self.obs_rms = self.obs_rms.update(obs)
+        return self.obs_rms.normalize(obs, self.cfg.clip_obs).astype(np.float32)
+
+    def act(self, obs_n: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Sample actions ``[N, act]`` (or ``[N]`` discrete) for normalised obs ``[N, *obs]``."""
+        out = self._pi(obs_n, times)
+        if self.policy.head == "gaussian":
+            return out + self._std * self.rng.standard_normal(out.shape)
+        # inverse-CDF sampling from softmax(logits)
+        probs = np.exp(out - out.max(axis=-1, keepdims=True))
+        cdf = probs.cumsum(axis=-1)
+        u = self.rng.random((len(out), 1)) * cdf[:, -1:]
+        return np.minimum((cdf < u).sum(axis=-1), out.shape[-1] - 1)
+
+    def scale_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Baselines VecNormalize: divide by the running std of the discounted return, clip."""
+        if not self.cfg.norm_reward:
+            return reward
+        self.ret = self.ret * self.cfg.gamma + reward
+        self.ret_rms = self.ret_rms.update(self.ret)
+        clip = self.cfg.clip_reward
+        scaled = np.minimum(np.maximum(reward / (self.ret_rms.var + 1e-8) ** 0.5, -clip), clip)
+        self.ret = self.ret * ~done
+        return scaled
+
+    def state_dict(self) -> dict:
+        return {"obs_rms": self.obs_rms.to_dict(), "ret_rms": self.ret_rms.to_dict(),
+                "ret": self.ret, "rng": json.dumps(self.rng.bit_generator.state)}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.obs_rms = RunningMeanStd.from_dict(d["obs_rms"])
+        self.ret_rms = RunningMeanStd.from_dict(d["ret_rms"])
+        self.ret = np.asarray(d["ret"], np.float64)
+        self.rng.bit_generator.state = json.loads(d["rng"])
+
+
+def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int,
+            low: np.ndarray | None, high: np.ndarray | None):
+    """Run ``num_steps`` steps of every env: ``(batch, next obs_n, [(t, episode), ...])``."""
+    n = envs.num_envs
+    obs_buf = np.zeros((num_steps, *obs_n.shape), np.float32)
+    times, rewards, dones = (np.zeros((num_steps, n), np.float32) for _ in range(3))
+    actions, finished = [], []
+    for t in range(num_steps):
+        obs_buf[t] = obs_n
+        times[t] = envs.episode_time()
+        action = agent.act(obs_n, times[t])
+        # the env gets the action clipped to its bounds; the buffer keeps the sample
+        env_action = action if low is None else np.minimum(np.maximum(action, low), high)
+        obs, reward, done, episodes = envs.step(env_action)
+        rewards[t], dones[t] = agent.scale_reward(reward, done), done
+        obs_n = agent.observe(obs)
+        actions.append(action)
+        if episodes:
+            finished.extend((t, ep) for ep in episodes)
+    dtype = np.float32 if agent.policy.head == "gaussian" else np.int32
+    batch = Batch(obs_buf, times, np.asarray(actions, dtype), rewards, dones, obs_n)
+    return batch, obs_n, finished
+
+
+# -- training loop -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunSpec:
+    """What to train: one cell of an experiment grid."""
+
+    env_id: str
+    policy: str
+    seed: int
+    total_timesteps: int
+    backend: Backend = "gymnasium"
+    checkpoint_every: int = 10
+
+    def check(self) -> None:
+        if self.total_timesteps < 1:
+            raise ScnError(f"--total-timesteps must be positive, got {self.total_timesteps}")
+        if self.seed < 0:
+            raise ScnError(f"--seed must be non-negative, got {self.seed}")
+        if self.checkpoint_every < 1:
+            raise ScnError("--checkpoint-every must be at least 1")
+
+
+Progress = Callable[[dict[str, Any]], None]
+
+
+def train_ppo(run: RunSpec, cfg: PPOConfig, out: str, resume: bool = False,
+              progress: Progress | None = None) -> dict[str, Any]:
+    """Train, logging to the run directory ``out``; returns the summary.
+
+    ``progress`` gets a dict per iteration (timesteps, total, sps, recent_return).
+    """
+    run.check()
+    cfg.check()
+    # Validate env id, backend and spec before anything is written.
+    envs = make_host_envs(run.env_id, cfg.num_envs, run.seed, run.backend)
+    try:
+        policy = make_policy(run.policy, "ppo", envs.observation_space, envs.action_space)
+        rundir = RunDir(out, {"algo": "ppo", **asdict(run), "ppo": asdict(cfg)}, resume=resume)
+        if rundir.finished:
+            return json.loads((rundir.path / "summary.json").read_text())
+        checkpoint = rundir.load_checkpoint() if resume else None
+        try:
+            return _train(run, cfg, policy, rundir, envs, checkpoint, progress)
+        finally:
+            rundir.close()
+    finally:
+        envs.close()
+
+
+def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: HostEnvs,
+           checkpoint, progress):
+    critic = make_critic(policy.obs_shape)
+    num_updates = max(1, run.total_timesteps // cfg.batch_size)
+    optimizer = optax.chain(
+        optax.clip_by_global_norm(cfg.max_grad_norm),
+        optax.adam(linear_schedule(cfg.learning_rate, cfg.update_epochs * cfg.num_minibatches,
+                                   num_updates, cfg.anneal_lr), eps=cfg.adam_eps),
+    )
+    key_policy, key_critic, key_update = jax.random.split(jax.random.key(run.seed), 3)
+    dummy = jnp.zeros((1, *policy.obs_shape))
+    params = {"policy": policy.init(key_policy), "critic": critic.init(key_critic, dummy)}
+    state = PPOState(params, optimizer.init(params), jax.random.key_data(key_update))
+    update = make_update(policy, critic, cfg, optimizer)
+    agent = HostAgent(policy, cfg, envs.num_envs, run.seed + 1)
+    bounded = policy.action.kind == "box"
+    low = np.asarray(policy.action.low) if bounded else None
+    high = np.asarray(policy.action.high) if bounded else None
+
+    start_iter, timesteps, wall_before = 0, 0, 0.0
+    if checkpoint is None:
+        obs_n = agent.observe(envs.reset())
+    else:
+        ck = checkpoint["state"]
+        state = serialization.from_state_dict(state, ck["ppo"])
+        agent.load_state_dict(ck["agent"])
+        start_iter, timesteps, wall_before = ck["iteration"], checkpoint["timesteps"], ck["wall"]
+        raw_obs = envs.load_state_dict(ck["envs"])
+        obs_n = (agent.obs_rms.normalize(raw_obs, cfg.clip_obs) if cfg.norm_obs
+                 else raw_obs).astype(np.float32)
+    rundir.open_logs(checkpoint)
+
+    def save(iteration: int, final: bool = False):
+        rundir.save_checkpoint({"ppo": serialization.to_state_dict(state), "agent":
+                                agent.state_dict(), "envs": envs.state_dict(),
+                                "iteration": iteration, "wall": wall}, timesteps, final)
+
+    t0 = time.perf_counter()
+    wall = wall_before
+    for iteration in range(start_iter, num_updates):
+        it_start = time.perf_counter()
+        agent.set_params(state.params["policy"])
+        batch, obs_n, finished = collect(envs, agent, obs_n, cfg.num_steps, low, high)
+        state, metrics = update(state, batch)
+        metrics = jax.device_get(metrics)
+        if not all(math.isfinite(float(v)) for v in metrics.values()):
+            raise ScnError(
+                f"PPO loss became NaN/inf at iteration {iteration + 1} (timestep "
+                f"{timesteps + cfg.batch_size}); stopped without saving it. The last good "
+                f"checkpoint is {rundir.latest} (resume with --resume), or lower --learning-rate")
+        base = timesteps
+        timesteps += cfg.batch_size
+        rundir.log_episodes([(base + (t + 1) * cfg.num_envs, ep.ret, ep.length)
+                             for t, ep in finished])
+        wall = wall_before + time.perf_counter() - t0
+        sps = cfg.batch_size / (time.perf_counter() - it_start)
+        recent = rundir.episode_returns[-10:]
+        row = {"iteration": iteration + 1, "timesteps": timesteps,
+               "episodes": len(rundir.episode_returns),
+               "ep_return_mean": float(np.mean(recent)) if recent else "",
+               "learning_rate": cfg.learning_rate * ((1 - iteration / num_updates)
+                                                     if cfg.anneal_lr else 1.0),
+               **{k.split("/")[1]: float(v) for k, v in metrics.items()},
+               "sps": sps, "wall_s": wall}
+        scalars = {**{k: float(v) for k, v in metrics.items()},
+                   "charts/learning_rate": row["learning_rate"], "charts/SPS": sps}
+        rundir.log_progress(row, scalars, timesteps)
+        if (iteration + 1) % run.checkpoint_every == 0 or iteration + 1 == num_updates:
+            save(iteration + 1, final=iteration + 1 == num_updates)
+        if progress is not None:
+            progress({"timesteps": timesteps, "total": num_updates * cfg.batch_size, "sps": sps,
+                      "recent_return": row["ep_return_mean"]})
+    if start_iter >= num_updates:  # resumed after the last checkpoint
+        save(num_updates, final=True)
+    save_policy(rundir.path / "policy.scn", policy, state.params["policy"],
+                agent.obs_rms if cfg.norm_obs else None, cfg.clip_obs,
+                metadata={"env_id": run.env_id, "timesteps": timesteps})
+    return rundir.write_summary({
+        "algo": "ppo", "env_id": run.env_id, "policy": run.policy, "seed": run.seed,
+        "timesteps": timesteps, "wall_time_s": wall,
+        "steps_per_second": timesteps / wall if wall > 0 else math.nan})
