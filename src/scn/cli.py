@@ -85,21 +85,30 @@ def print_params_table(rows: list[dict], algo: str) -> None:
 
 @dataclass(frozen=True)
 class DemoCmd:
-    """Train a tiny SCN-16 with ES on CartPole-v1 (about a minute) and print its learning curve."""
+    """The main job: PPO trains SCN-16 and MLP-64 on HalfCheetah-v5 (500k steps each, about
+    6 minutes on 2 cores) and prints a comparison table and the learning curves.
+    """
 
-    generations: int = 80
-    """Number of ES generations."""
-    seed: int = 0
-    """Seed of every random stream."""
+    env: str = "HalfCheetah-v5"
+    """Env id."""
+    total_timesteps: int = 500_000
+    """Budget per policy."""
+    seed: int = 1
+    """Seed."""
+    out: str = "runs/demo"
+    """Root of the run directories (finished runs are reused, partial ones resumed)."""
+    progress: bool = True
+    """Show a progress bar."""
 
     def run(self) -> None:
         from scn.demo import DemoConfig, run_demo
 
-        if self.generations < 1:
-            raise ScnError("--generations must be at least 1")
         if self.seed < 0:
             raise ScnError("--seed must be non-negative")
-        run_demo(DemoConfig(generations=self.generations, seed=self.seed))
+        cfg = DemoConfig(self.env, total_timesteps=self.total_timesteps, seed=self.seed,
+                         out=self.out)
+        with progress_bar(self.progress) as report:
+            run_demo(cfg, report)
 
 
 @dataclass(frozen=True)
@@ -149,7 +158,8 @@ class TrainCmd:
             summary = train_ppo(spec, self.ppo, str(out), self.resume, report)
         print(f"{out}: {summary['timesteps']} steps, {summary['episodes']} episodes, "
               f"final reward {summary['final_reward']:.1f}, average episodic reward "
-              f"{summary['average_episodic_reward']:.1f}, {summary['steps_per_second']:.0f} steps/s")
+              f"{summary['average_episodic_reward']:.1f}, "
+              f"{summary['steps_per_second']:.0f} steps/s")
 
 
 class progress_bar:  # noqa: N801 (used as a context manager)

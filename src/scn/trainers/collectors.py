@@ -50,19 +50,23 @@ class HostEnvs(ABC):
     dt: float  # seconds per env step (Locomotor time input)
     exact_resume: bool
 
-    _lengths: np.ndarray
+    _lengths: np.ndarray | list[int]
 
     @abstractmethod
     def reset(self) -> np.ndarray:
         """Start every env; ``[N, *obs]``."""
 
     @abstractmethod
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Episode]]:
-        """``actions [N, ...]`` -> ``(obs [N, *obs], rewards [N], dones [N], finished episodes)``."""
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  list[Episode]]:
+        """``actions [N, ...]`` -> ``(obs [N, *obs], rewards [N], dones [N], episodes)``.
+
+        ``episodes`` are the episodes that ended with this step.
+        """
 
     def episode_time(self) -> np.ndarray:
         """Seconds since each env's episode began, ``[N]``."""
-        return self._lengths * self.dt
+        return np.asarray(self._lengths, np.float32) * np.float32(self.dt)
 
     @abstractmethod
     def state_dict(self) -> dict[str, Any]:
@@ -94,8 +98,9 @@ class GymnasiumEnvs(HostEnvs):
         self._rng = np.random.default_rng(seed)
         self._seeds = [0] * num_envs
         self._actions: list[list] = [[] for _ in range(num_envs)]
-        self._returns = np.zeros(num_envs)
-        self._lengths = np.zeros(num_envs, np.int64)
+        # Python lists: per-env scalar updates on them cost a tenth of numpy item access
+        self._returns = [0.0] * num_envs
+        self._lengths = [0] * num_envs
 
     def _reset_one(self, i: int) -> np.ndarray:
         self._seeds[i] = int(self._rng.integers(2**31))
@@ -117,7 +122,7 @@ class GymnasiumEnvs(HostEnvs):
             rewards[i] = r
             if terminated or truncated:
                 dones[i] = True
-                episodes.append(Episode(i, float(self._returns[i]), int(self._lengths[i])))
+                episodes.append(Episode(i, float(self._returns[i]), self._lengths[i]))
                 o = self._reset_one(i)
             obs[i] = o
         return obs, rewards, dones, episodes
@@ -200,7 +205,8 @@ class EnvpoolEnvs(HostEnvs):
         self.env.close()
 
 
-def make_host_envs(env_id: str, num_envs: int, seed: int, backend: Backend = "gymnasium") -> HostEnvs:
+def make_host_envs(env_id: str, num_envs: int, seed: int,
+                   backend: Backend = "gymnasium") -> HostEnvs:
     if num_envs < 1:
         raise ScnError(f"--num-envs must be at least 1, got {num_envs}")
     if backend == "gymnasium":

@@ -199,7 +199,7 @@ class HostAgent:
     def set_params(self, policy_params) -> None:
         self._pi = numpy_forward(self.policy, policy_params)
         if self.policy.head == "gaussian":
-            self._std = np.exp(np.asarray(policy_params["params"]["log_std"], np.float64))
+            self._std = np.exp(np.asarray(policy_params["params"]["log_std"], np.float32))
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Update the obs statistics with raw ``obs [N, *obs]``; return the normalised float32."""
@@ -211,8 +211,8 @@ class HostAgent:
     def act(self, obs_n: np.ndarray, times: np.ndarray) -> np.ndarray:
         """Sample actions ``[N, act]`` (or ``[N]`` discrete) for normalised obs ``[N, *obs]``."""
         out = self._pi(obs_n, times)
-        if self.policy.head == "gaussian":
-            return out + self._std * self.rng.standard_normal(out.shape)
+        if self.policy.head == "gaussian":  # float32 throughout: mixed dtypes cost 2x per op
+            return out + self._std * self.rng.standard_normal(out.shape, np.float32)
         # inverse-CDF sampling from softmax(logits)
         probs = np.exp(out - out.max(axis=-1, keepdims=True))
         cdf = probs.cumsum(axis=-1)
@@ -247,21 +247,25 @@ def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int,
     n = envs.num_envs
     obs_buf = np.zeros((num_steps, *obs_n.shape), np.float32)
     times, rewards, dones = (np.zeros((num_steps, n), np.float32) for _ in range(3))
-    actions, finished = [], []
+    gaussian = agent.policy.head == "gaussian"
+    actions = np.zeros((num_steps, n, agent.policy.action.dim) if gaussian else (num_steps, n),
+                       np.float32 if gaussian else np.int32)
+    finished = []
+    needs_time = agent.policy.needs_time  # only the Locomotor Net reads t
     for t in range(num_steps):
         obs_buf[t] = obs_n
-        times[t] = envs.episode_time()
+        if needs_time:
+            times[t] = envs.episode_time()
         action = agent.act(obs_n, times[t])
         # the env gets the action clipped to its bounds; the buffer keeps the sample
         env_action = action if low is None else np.minimum(np.maximum(action, low), high)
         obs, reward, done, episodes = envs.step(env_action)
         rewards[t], dones[t] = agent.scale_reward(reward, done), done
         obs_n = agent.observe(obs)
-        actions.append(action)
+        actions[t] = action
         if episodes:
             finished.extend((t, ep) for ep in episodes)
-    dtype = np.float32 if agent.policy.head == "gaussian" else np.int32
-    batch = Batch(obs_buf, times, np.asarray(actions, dtype), rewards, dones, obs_n)
+    batch = Batch(obs_buf, times, actions, rewards, dones, obs_n)
     return batch, obs_n, finished
 
 
@@ -329,8 +333,8 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: H
     update = make_update(policy, critic, cfg, optimizer)
     agent = HostAgent(policy, cfg, envs.num_envs, run.seed + 1)
     bounded = policy.action.kind == "box"
-    low = np.asarray(policy.action.low) if bounded else None
-    high = np.asarray(policy.action.high) if bounded else None
+    low = np.asarray(policy.action.low, np.float32) if bounded else None
+    high = np.asarray(policy.action.high, np.float32) if bounded else None
 
     start_iter, timesteps, wall_before = 0, 0, 0.0
     if checkpoint is None:

@@ -1,0 +1,41 @@
+"""Markdown table of finished runs under a directory: mean +- std across seeds.
+
+Usage: python scripts/summarize_runs.py RUNS_DIR
+Groups run directories (summary.json + config.json) by (env, algo, policy). Final reward = mean of
+the last 100 training episodes; average = mean over all training episodes (the paper's metrics).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from scn.envs import env_spaces
+from scn.policies import count_params, make_policy
+
+
+def main(root: str) -> None:
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for path in sorted(Path(root).rglob("summary.json")):
+        s = json.loads(path.read_text())
+        groups[(s["env_id"], s["algo"], s["policy"])].append(s)
+    print("| env | algo | policy | params | seeds | final reward | average episodic reward "
+          "| steps/s |")
+    print("| --- | --- | --- | ---: | --- | ---: | ---: | ---: |")
+    for (env, algo, policy), runs in sorted(groups.items()):
+        n = count_params(make_policy(policy, algo, *env_spaces(env)))
+        final = np.array([r["final_reward"] for r in runs])
+        avg = np.array([r["average_episodic_reward"] for r in runs])
+        sps = np.mean([r["steps_per_second"] for r in runs])
+        seeds = ",".join(str(r["seed"]) for r in sorted(runs, key=lambda r: r["seed"]))
+        print(f"| {env} | {algo} | {policy} | {n.network} (+{n.log_std}) | {seeds} "
+              f"| {final.mean():.0f} +- {final.std():.0f} | {avg.mean():.0f} +- {avg.std():.0f} "
+              f"| {sps:.0f} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "runs")

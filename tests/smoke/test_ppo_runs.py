@@ -1,0 +1,235 @@
+"""PPO run directories: determinism, SIGKILL + resume, refusals, corrupt checkpoints, NaN, eval."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from flax import serialization
+
+from scn.errors import ScnError
+from scn.evaluate import evaluate, load_run
+from scn.policies import read_policy_file
+from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+
+SMALL = PPOConfig(num_steps=256, num_minibatches=4, update_epochs=2)
+TIMING = ("wall_time_s", "steps_per_second")
+
+
+def scn_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "scn.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def train_args(out, steps=2048, extra=()):
+    return ["train", "--env", "Hopper-v5", "--policy", "scn-16", "--seed", "3",
+            "--total-timesteps", str(steps), "--out", str(out), "--checkpoint-every", "1",
+            "--ppo.num-steps", "256", "--ppo.num-minibatches", "4", "--ppo.update-epochs", "2",
+            "--no-progress", *extra]
+
+
+def untimed(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in TIMING}
+
+
+def progress_rows(path: Path) -> list[dict]:
+    with open(path / "progress.csv", newline="") as f:
+        return [{k: v for k, v in row.items() if k not in ("sps", "wall_s")}
+                for row in csv.DictReader(f)]
+
+
+def policy_arrays(path: Path) -> list[np.ndarray]:
+    import jax
+
+    return jax.tree.leaves(read_policy_file(path / "policy.scn")[1])
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "run"
+    res = scn_cli(*train_args(out))
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_run_directory_contents(reference_run):
+    names = {p.name for p in reference_run.iterdir()}
+    assert {"config.json", "progress.csv", "episodes.csv", "checkpoints", "policy.scn",
+            "summary.json"} <= names
+    assert any(n.startswith("events.out.tfevents") for n in names)
+    assert {p.name for p in (reference_run / "checkpoints").iterdir()} == {"latest.ckpt",
+                                                                             "final.ckpt"}
+    config = json.loads((reference_run / "config.json").read_text())
+    assert config["env_id"] == "Hopper-v5" and config["ppo"]["num_steps"] == 256
+    assert "scn_version" in config and "git_commit" in config
+    summary = json.loads((reference_run / "summary.json").read_text())
+    with open(reference_run / "episodes.csv", newline="") as f:
+        episodes = list(csv.DictReader(f))
+    returns = [float(e["return"]) for e in episodes]
+    assert summary["episodes"] == len(episodes) > 10
+    assert summary["average_episodic_reward"] == pytest.approx(np.mean(returns))
+    assert summary["final_reward"] == pytest.approx(np.mean(returns[-100:]))
+    assert summary["timesteps"] == 2048 and summary["status"] == "finished"
+    steps = [int(e["timesteps"]) for e in episodes]
+    assert steps == sorted(steps) and steps[-1] <= 2048
+    assert len(progress_rows(reference_run)) == 8
+
+
+def test_same_seed_same_episodes(reference_run, tmp_path):
+    out = tmp_path / "again"
+    train_ppo(RunSpec("Hopper-v5", "scn-16", 3, 2048, checkpoint_every=1), SMALL, str(out))
+    assert (out / "episodes.csv").read_bytes() == (reference_run / "episodes.csv").read_bytes()
+    other = tmp_path / "other-seed"
+    train_ppo(RunSpec("Hopper-v5", "scn-16", 4, 2048, checkpoint_every=1), SMALL, str(other))
+    assert (other / "episodes.csv").read_bytes() != (reference_run / "episodes.csv").read_bytes()
+
+
+def test_sigkill_then_resume_is_identical(reference_run, tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "scn.cli", *train_args(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline:  # kill once three iterations are logged, mid-run
+        progress = out / "progress.csv"
+        if progress.exists() and progress.read_text().count("\n") >= 4:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    res = scn_cli(*train_args(out, extra=("--resume",)))
+    assert res.returncode == 0, res.stderr
+    for a, b in zip(policy_arrays(out), policy_arrays(reference_run), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (out / "episodes.csv").read_bytes() == (reference_run / "episodes.csv").read_bytes()
+    assert progress_rows(out) == progress_rows(reference_run)
+    s_out = json.loads((out / "summary.json").read_text())
+    s_ref = json.loads((reference_run / "summary.json").read_text())
+    assert untimed(s_out) == untimed(s_ref)
+
+
+def test_existing_directory_is_refused(reference_run):
+    before = {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()}
+    res = scn_cli(*train_args(reference_run))
+    assert res.returncode == 2
+    assert "already exists; pass --resume" in res.stderr and "Traceback" not in res.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()} == before
+
+
+def test_resume_with_other_settings_is_refused(reference_run):
+    res = scn_cli(*train_args(reference_run, steps=4096, extra=("--resume",)))
+    assert res.returncode == 2 and "total_timesteps: 2048 there, 4096 now" in res.stderr
+
+
+def test_resume_of_finished_run_changes_nothing(reference_run):
+    before = (reference_run / "summary.json").read_bytes()
+    res = scn_cli(*train_args(reference_run, extra=("--resume",)))
+    assert res.returncode == 0
+    assert (reference_run / "summary.json").read_bytes() == before
+
+
+def test_corrupt_checkpoint_on_resume(tmp_path):
+    out = tmp_path / "corrupt"
+    spec = RunSpec("Pendulum-v1", "linear", 0, 1024, checkpoint_every=1)
+    # a partial run: stop it after two iterations by raising from the progress callback
+    def stop(info):
+        if info["timesteps"] >= 512:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_ppo(spec, SMALL, str(out), progress=stop)
+    ckpt = out / "checkpoints" / "latest.ckpt"
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    snapshot = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(ScnError, match="corrupt or truncated"):
+        train_ppo(spec, SMALL, str(out), resume=True)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == snapshot
+    res = scn_cli("train", "--env", "Pendulum-v1", "--policy", "linear", "--seed", "0",
+                  "--total-timesteps", "1024", "--out", str(out), "--checkpoint-every", "1",
+                  "--ppo.num-steps", "256", "--ppo.num-minibatches", "4",
+                  "--ppo.update-epochs", "2", "--resume", "--no-progress")
+    assert res.returncode == 2 and "corrupt or truncated" in res.stderr
+
+
+class NanRewardEnv(gym.Env):
+    """Rewards turn NaN after 600 steps, which must stop training with a clear error."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def __init__(self):
+        self.steps = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.steps += 1
+        reward = float("nan") if self.steps > 600 else float(-(action[0] ** 2))
+        return np.zeros(2, np.float32), reward, False, self.steps % 100 == 0, {}
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
+    gym.register("ScnTest/NanReward-v0", entry_point=NanRewardEnv)
+    out = tmp_path / "nan"
+    spec = RunSpec("ScnTest/NanReward-v0", "linear", 0, 2048, checkpoint_every=1)
+    with pytest.raises(ScnError, match="NaN") as err:
+        train_ppo(spec, SMALL, str(out))
+    assert "last good checkpoint" in str(err.value)
+    doc = serialization.msgpack_restore((out / "checkpoints" / "latest.ckpt").read_bytes())
+    assert doc["timesteps"] == 512  # iterations 1-2 were good; iteration 3 saw NaN rewards
+    assert not (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize("args", [["--total-timesteps", "0"], ["--seed", "-1"],
+                                  ["--env", "HalfCheetah-v9"], ["--policy", "scn-0"],
+                                  ["--ppo.num-minibatches", "7"], ["--algo", "acktr"]])
+def test_bad_train_input(tmp_path, args):
+    out = tmp_path / "bad"
+    base = {"--env": "Pendulum-v1", "--total-timesteps": "512", "--seed": "0",
+            "--policy": "scn-16", "--ppo.num-minibatches": "4"}
+    base.update(dict(zip(args[::2], args[1::2], strict=True)))
+    flat = [x for kv in base.items() for x in kv]
+    res = scn_cli("train", *flat, "--out", str(out), "--no-progress",
+                  "--ppo.num-steps", "256")
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith("scn: error:") and "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_eval_views_and_noise(reference_run):
+    policy, config = load_run(reference_run)
+    clean = evaluate(policy, config["env_id"], episodes=3, seed=0)
+    again = evaluate(policy, config["env_id"], episodes=3, seed=0)
+    assert clean.returns == again.returns  # deterministic policy, seeded resets
+    noisy = evaluate(policy, config["env_id"], episodes=3, action_noise=1.0, seed=0)
+    assert noisy.returns != clean.returns
+    lin = evaluate(policy, config["env_id"], episodes=3, view="linear", seed=0)
+    assert lin.returns != clean.returns
+    res = scn_cli("eval", str(reference_run), "--episodes", "2", "--obs-noise", "0.1",
+                  "--module", "nonlinear", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["module"] == "nonlinear" and len(out["returns"]) == 2
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["--episodes", "0"], "at least 1"),
+    (["--action-noise", "-1"], "non-negative"),
+])
+def test_bad_eval_input(reference_run, args, fragment):
+    res = scn_cli("eval", str(reference_run), *args)
+    assert res.returncode == 2 and fragment in res.stderr
+
+
+def test_eval_of_missing_run(tmp_path):
+    res = scn_cli("eval", str(tmp_path))
+    assert res.returncode == 2 and "not a run directory" in res.stderr

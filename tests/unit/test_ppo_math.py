@@ -1,0 +1,94 @@
+"""GAE, the clipped PPO loss and the learning-rate schedule against hand-computed values."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from scn.policies import ActionSpace, make_critic, make_policy
+from scn.trainers.common import explained_variance, gae, linear_schedule
+from scn.trainers.ppo import PPOConfig, ppo_loss
+
+
+def test_gae_hand_computed():
+    # T=3, one env; the episode ends with the step at t=1.
+    rewards = jnp.array([[1.0], [1.0], [1.0]])
+    values = jnp.array([[0.5], [0.5], [0.5]])
+    dones = jnp.array([[0.0], [1.0], [0.0]])
+    adv, ret = gae(rewards, values, dones, jnp.array([2.0]), gamma=0.9, gae_lambda=0.8)
+    # t=2: 1 + 0.9*2.0 - 0.5 = 2.3
+    # t=1: terminal: 1 - 0.5 = 0.5
+    # t=0: delta 1 + 0.9*0.5 - 0.5 = 0.95; A = 0.95 + 0.9*0.8*0.5 = 1.31
+    np.testing.assert_allclose(adv[:, 0], [1.31, 0.5, 2.3], rtol=1e-6)
+    np.testing.assert_allclose(ret[:, 0], [1.81, 1.0, 2.8], rtol=1e-6)
+
+
+def test_gae_lambda_one_is_discounted_return_minus_value():
+    rng = np.random.default_rng(0)
+    r, v = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
+    adv, _ = gae(jnp.asarray(r), jnp.asarray(v), jnp.zeros((6, 2)), jnp.zeros(2), 0.9, 1.0)
+    disc = np.array([sum(0.9**k * r[t + k] for k in range(6 - t)) for t in range(6)])
+    np.testing.assert_allclose(adv, disc - v, rtol=1e-5, atol=1e-6)
+
+
+def test_clipped_loss_hand_computed():
+    # Linear policy on 1-D obs with zero params: mean 0, log_std 0, so
+    # logp(a) = -a^2/2 - log(2 pi)/2; choose old logp so the ratios are 0.5, 1.0, 1.5.
+    policy = make_policy("linear", "ppo", (1,), ActionSpace.box(1))
+    critic = make_critic((1,))
+    params = {"policy": jax.tree.map(jnp.zeros_like, policy.init(jax.random.key(0))),
+              "critic": jax.tree.map(jnp.zeros_like,
+                                     critic.init(jax.random.key(1), jnp.zeros((1, 1))))}
+    actions = jnp.array([[0.3], [-1.0], [2.0]])
+    ratios = jnp.array([0.5, 1.0, 1.5])
+    logp = -0.5 * actions[:, 0] ** 2 - 0.5 * jnp.log(2 * jnp.pi)
+    mb = {"obs": jnp.ones((3, 1)), "times": jnp.zeros(3), "actions": actions,
+          "logp": logp - jnp.log(ratios), "advantages": jnp.array([1.0, -1.0, 2.0]),
+          "values": jnp.array([0.5, -0.1, 0.0]), "returns": jnp.array([1.0, 0.0, -1.0])}
+    cfg = PPOConfig(norm_adv=False)
+    loss, m = ppo_loss(params, mb, policy, critic, cfg)
+    # surrogate: max(-A r, -A clip(r, .8, 1.2)) = [-0.5, 1.0, -2.4] -> mean -0.6333
+    assert float(m["losses/policy_loss"]) == pytest.approx((-0.5 + 1.0 - 2.4) / 3, rel=1e-5)
+    # values are 0; clipped values [0.3, 0.0, 0.0]; max squared errors [1, 0, 1] -> 0.5 * 2/3
+    assert float(m["losses/value_loss"]) == pytest.approx(1 / 3, rel=1e-5)
+    assert float(m["losses/entropy"]) == pytest.approx(0.5 * (1 + np.log(2 * np.pi)), rel=1e-5)
+    assert float(m["losses/clipfrac"]) == pytest.approx(2 / 3)
+    kl = ((0.5 - 1) - np.log(0.5) + (1.5 - 1) - np.log(1.5)) / 3
+    assert float(m["losses/approx_kl"]) == pytest.approx(kl, rel=1e-4)
+    assert float(loss) == pytest.approx(-0.6333333 + 0.5 / 3, rel=1e-5)
+    # without value clipping the value loss is 0.5 * mean([1, 0, 1]) as well here; with an
+    # entropy coefficient the loss drops by coef * entropy
+    loss_ent, _ = ppo_loss(params, mb, policy, critic, PPOConfig(norm_adv=False, ent_coef=0.1))
+    assert float(loss_ent) == pytest.approx(float(loss) - 0.1 * 0.5 * (1 + np.log(2 * np.pi)),
+                                            rel=1e-5)
+
+
+def test_advantage_normalisation_is_per_minibatch():
+    policy = make_policy("linear", "ppo", (1,), ActionSpace.box(1))
+    critic = make_critic((1,))
+    params = {"policy": policy.init(jax.random.key(0)),
+              "critic": critic.init(jax.random.key(1), jnp.zeros((1, 1)))}
+    mb = {"obs": jnp.ones((4, 1)), "times": jnp.zeros(4), "actions": jnp.zeros((4, 1)),
+          "values": jnp.zeros(4), "returns": jnp.zeros(4), "advantages": jnp.arange(4.0)}
+    mb["logp"] = policy.dist(params["policy"], mb["obs"]).log_prob(mb["actions"])  # ratio 1
+    _, m1 = ppo_loss(params, mb, policy, critic, PPOConfig())
+    _, m2 = ppo_loss(params, {**mb, "advantages": 10 * mb["advantages"] + 3}, policy, critic,
+                     PPOConfig())
+    # with ratio 1 the surrogate is -mean(normalised A) = 0 for any affine rescaling
+    assert abs(float(m1["losses/policy_loss"])) < 1e-6
+    assert float(m1["losses/policy_loss"]) == pytest.approx(float(m2["losses/policy_loss"]),
+                                                            abs=1e-6)
+
+
+def test_linear_schedule():
+    sched = linear_schedule(1.0, steps_per_update=10, num_updates=4)
+    assert [float(sched(c)) for c in (0, 9, 10, 19, 20, 39)] == [1.0, 1.0, 0.75, 0.75, 0.5, 0.25]
+    const = linear_schedule(3e-4, 10, 4, anneal=False)
+    assert float(const(35)) == pytest.approx(3e-4)
+
+
+def test_explained_variance():
+    target = jnp.array([1.0, 2.0, 3.0, 4.0])
+    assert float(explained_variance(target, target)) == 1.0
+    assert float(explained_variance(jnp.zeros(4) + 2.5, target)) == pytest.approx(0.0)
+    assert float(explained_variance(target, jnp.ones(4))) == 0.0
