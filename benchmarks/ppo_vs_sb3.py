@@ -37,14 +37,28 @@ def bare_simulator(steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def ours(steps: int) -> tuple[float, float]:
+def bare_envpool(steps: int) -> float:
+    """Steps/s of one envpool env stepped synchronously from Python with random actions."""
+    import envpool
+
+    env = envpool.make_gymnasium(ENV, num_envs=1, seed=0)
+    env.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 1, *env.action_space.shape))
+    start = time.perf_counter()
+    for a in actions:
+        env.step(a)  # envpool resets finished episodes by itself
+    return steps / (time.perf_counter() - start)
+
+
+def ours(steps: int, backend: str = "gymnasium") -> tuple[float, float]:
     """(steady-state steps/s excluding the first iteration, which compiles; overall steps/s)."""
     from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")
         start = time.perf_counter()
-        train_ppo(RunSpec(ENV, "mlp-64", 1, steps, checkpoint_every=1000), PPOConfig(), out)
+        train_ppo(RunSpec(ENV, "mlp-64", 1, steps, backend, checkpoint_every=1000), PPOConfig(),
+                  out)
         total = time.perf_counter() - start
         with open(os.path.join(out, "progress.csv"), newline="") as f:
             rows = list(csv.DictReader(f))
@@ -87,6 +101,11 @@ def main() -> None:
     sim = bare_simulator(20000)
     steady, overall = ours(args.steps)
     theirs = sb3(args.steps)
+    try:
+        pool_sim = bare_envpool(20000)
+        pool_steady, _ = ours(args.steps, "envpool")
+    except ImportError:
+        pool_sim = pool_steady = None
     print(f"bare simulator ({ENV}, random actions): {sim:8.0f} steps/s")
     print(f"scn PPO, steady state (after compile):      {steady:8.0f} steps/s "
           f"= {steady / sim:.0%} of the simulator, {steady / theirs:.1f}x SB3")
@@ -94,6 +113,11 @@ def main() -> None:
           f"= {overall / sim:.0%} of the simulator, {overall / theirs:.1f}x SB3")
     print(f"Stable-Baselines3 PPO:                      {theirs:8.0f} steps/s "
           f"= {theirs / sim:.0%} of the simulator")
+    if pool_sim is not None:
+        print(f"bare envpool ({ENV}, 1 env, random actions): {pool_sim:8.0f} steps/s")
+        print(f"scn PPO --backend envpool, steady state:    {pool_steady:8.0f} steps/s "
+              f"= {pool_steady / sim:.0%} of the Gymnasium simulator, "
+              f"{pool_steady / pool_sim:.0%} of bare envpool, {pool_steady / theirs:.1f}x SB3")
 
 
 if __name__ == "__main__":
