@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 import tyro
 
 from scn.errors import ScnError
+from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig
 
 
@@ -134,11 +135,13 @@ class TrainCmd:
     backend: Literal["gymnasium", "envpool"] = "gymnasium"
     """Host env backend (envpool: faster C++ envs; resumed runs restart their episodes)."""
     checkpoint_every: int = 10
-    """Checkpoint every N iterations (and at the end)."""
+    """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
     """Show a progress bar."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters (Baselines ppo2 MuJoCo defaults)."""
+    es: ESConfig = field(default_factory=ESConfig)
+    """ES hyperparameters and evaluator (the paper's sigma 0.1, lr 0.01, 30 pairs)."""
 
     def out_dir(self) -> Path:
         if self.out is not None:
@@ -147,15 +150,19 @@ class TrainCmd:
             f"seed-{self.seed}"
 
     def run(self) -> None:
-        if self.algo != "ppo":
-            raise ScnError(f"--algo {self.algo} is not available in this version: accepted: ppo")
+        if self.algo == "acktr":
+            raise ScnError("--algo acktr is not available in this version: accepted: ppo, es")
+        from scn.trainers.es import train_es
         from scn.trainers.ppo import RunSpec, train_ppo
 
         spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
                        self.checkpoint_every)
         out = self.out_dir()
         with progress_bar(self.progress) as report:
-            summary = train_ppo(spec, self.ppo, str(out), self.resume, report)
+            if self.algo == "ppo":
+                summary = train_ppo(spec, self.ppo, str(out), self.resume, report)
+            else:
+                summary = train_es(spec, self.es, str(out), self.resume, report)
         print(f"{out}: {summary['timesteps']} steps, {summary['episodes']} episodes, "
               f"final reward {summary['final_reward']:.1f}, average episodic reward "
               f"{summary['average_episodic_reward']:.1f}, "

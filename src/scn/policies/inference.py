@@ -26,44 +26,56 @@ def _np_tree(params: Params) -> dict[str, Any]:
     return jax.tree.map(lambda a: np.asarray(a, np.float32), params["params"])
 
 
-def _np_mlp(tree: dict, act: Callable) -> Callable[[np.ndarray], np.ndarray]:
+def _stacked_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``[P, in] x [P, in, out] -> [P, out]``: one member's input times its own weights."""
+    return np.matmul(x[:, None, :], w)[:, 0, :]
+
+
+def _np_mlp(tree: dict, act: Callable, mm: Callable) -> Callable[[np.ndarray], np.ndarray]:
     n_hidden = sum(1 for k in tree if k.startswith("hidden_"))
     layers = [(tree[f"hidden_{i}"]["kernel"], tree[f"hidden_{i}"]["bias"]) for i in range(n_hidden)]
     w_out, b_out = tree["out"]["kernel"], tree["out"].get("bias")
 
     def forward(x: np.ndarray) -> np.ndarray:
         for w, b in layers:
-            x = act(x @ w + b)
-        y = x @ w_out
+            x = act(mm(x, w) + b)
+        y = mm(x, w_out)
         return y if b_out is None else y + b_out
 
     return forward
 
 
-def _np_linear(tree: dict) -> Callable[[np.ndarray], np.ndarray]:
+def _np_linear(tree: dict, mm: Callable) -> Callable[[np.ndarray], np.ndarray]:
     kernel, bias = tree["kernel"], tree["bias"]
-    return lambda x: x @ kernel + bias
+    return lambda x: mm(x, kernel) + bias
 
 
-def numpy_forward(policy: Policy, params: Params) -> Forward:
+def numpy_forward(policy: Policy, params: Params, stacked: bool = False) -> Forward:
     """The raw output of ``policy.apply`` as a numpy function ``(obs [B, obs], t [B], view)``.
 
     Matches the JAX forward to float32 rounding (tested). CNN specs get a jitted JAX forward.
+    ``stacked=True`` takes params with a leading population axis ``P`` on every leaf and
+    observations ``[P, obs]``: row ``p`` is member ``p``'s policy on its own observation (ES
+    evaluates a whole population in one call per step). Each row is computed alone, so a member's
+    output does not depend on which other members share the call.
     """
     spec = policy.spec
     if spec.cnn:
+        if stacked:
+            raise ScnError("population (stacked) inference is not available for CNN specs")
         jitted = jax.jit(policy.apply, static_argnames="view")
         return lambda obs, t=None, view="full": np.asarray(jitted(params, obs, t, view))
+    mm = _stacked_matmul if stacked else np.matmul
     body = _np_tree(params)["body"]
     if spec.kind == "mlp":
-        mlp = _np_mlp(body, np.tanh)
+        mlp = _np_mlp(body, np.tanh, mm)
         return lambda obs, t=None, view="full": mlp(obs)
     if spec.kind == "linear":
-        lin = _np_linear(body)
+        lin = _np_linear(body, mm)
         return lambda obs, t=None, view="full": lin(obs)
-    linear = _np_linear(body["linear"])
+    linear = _np_linear(body["linear"], mm)
     if spec.kind == "scn":
-        nonlinear = _np_mlp(body["nonlinear"], np.tanh)
+        nonlinear = _np_mlp(body["nonlinear"], np.tanh, mm)
 
         def scn(obs, t=None, view="full"):
             if view == "linear":
@@ -83,15 +95,6 @@ def numpy_forward(policy: Policy, params: Params) -> Forward:
         return cpg if view == "nonlinear" else cpg + linear(obs)
 
     return loco
-
-
-def numpy_critic(critic, params: Params) -> Callable[[np.ndarray], np.ndarray]:
-    """A ``Critic``'s value as a numpy function ``[B, *obs] -> [B]`` (jitted for CNN critics)."""
-    if critic.cnn:
-        jitted = jax.jit(critic.apply)
-        return lambda obs: np.asarray(jitted(params, obs))
-    head = _np_mlp(_np_tree(params)["head"], np.tanh)
-    return lambda obs: head(obs)[..., 0]
 
 
 class InferencePolicy:

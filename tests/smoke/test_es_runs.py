@@ -1,0 +1,143 @@
+"""ES: backend equivalence (serial, process, local Ray with a worker death), SIGKILL + resume,
+refusals and bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from scn.errors import ScnError
+from scn.evaluate import evaluate, load_run
+from scn.policies import read_policy_file
+from scn.trainers.es import ESConfig, train_es
+from scn.trainers.ppo import RunSpec
+
+RUN = RunSpec("Hopper-v5", "scn-16", 7, 3000, checkpoint_every=1)
+CFG = ESConfig(population=8, obs_norm_prob=0.5)
+
+
+def params_of(out):
+    return jax.tree.leaves(read_policy_file(out / "policy.scn")[1])
+
+
+def assert_same_run(a, b):
+    for x, y in zip(params_of(a), params_of(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("es") / "serial"
+    summary = train_es(RUN, CFG, str(out))
+    assert summary["generations"] >= 3 and summary["timesteps"] >= 3000
+    return out
+
+
+def test_process_evaluator_matches_serial(serial_run, tmp_path):
+    out = tmp_path / "process"
+    train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="process", num_workers=2),
+             str(out))
+    assert_same_run(serial_run, out)
+
+
+def test_ray_evaluator_matches_serial_despite_a_worker_death(serial_run, tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    import ray
+
+    from scn.trainers.ray_evaluator import KILL_FILE_ENV
+
+    kill_file = tmp_path / "kill-one-worker"
+    kill_file.touch()
+    monkeypatch.setenv(KILL_FILE_ENV, str(kill_file))
+    out = tmp_path / "ray"
+    try:
+        train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="ray", num_workers=2),
+                 str(out))
+    finally:
+        ray.shutdown()
+    assert not kill_file.exists(), "no worker died: the fault was not injected"
+    assert_same_run(serial_run, out)
+
+
+def test_es_run_directory(serial_run):
+    summary = json.loads((serial_run / "summary.json").read_text())
+    assert summary["algo"] == "es" and summary["episodes"] == 8 * summary["generations"]
+    rows = (serial_run / "progress.csv").read_text().splitlines()
+    assert rows[0].startswith("generation,timesteps,episodes,pop_return_mean")
+    assert len(rows) == 1 + summary["generations"]
+    policy, config = load_run(serial_run)
+    assert policy.policy.head == "deterministic" and policy.obs_clip == 5.0
+    res = evaluate(policy, config["env_id"], episodes=2, action_noise=0.1, view="linear")
+    assert len(res.returns) == 2
+
+
+def scn_es(out, extra=()):
+    return [sys.executable, "-m", "scn.cli", "train", "--algo", "es", "--env", "Hopper-v5",
+            "--policy", "scn-16", "--seed", "7", "--total-timesteps", "6000", "--out", str(out),
+            "--checkpoint-every", "1", "--es.population", "8", "--es.obs-norm-prob", "0.5",
+            "--no-progress", *extra]
+
+
+def test_es_sigkill_then_resume_is_identical(tmp_path):
+    ref = tmp_path / "ref"
+    assert subprocess.run(scn_es(ref), capture_output=True, timeout=300).returncode == 0
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(scn_es(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        progress = out / "progress.csv"
+        if progress.exists() and progress.read_text().count("\n") >= 3:
+            break
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    res = subprocess.run(scn_es(out, ("--resume",)), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert_same_run(ref, out)
+    drop = ("wall_time_s", "steps_per_second")
+    s1, s2 = (json.loads((d / "summary.json").read_text()) for d in (ref, out))
+    assert {k: v for k, v in s1.items() if k not in drop} == \
+        {k: v for k, v in s2.items() if k not in drop}
+
+
+@pytest.mark.parametrize(("cfg", "fragment"), [
+    (ESConfig(population=7), "even"),
+    (ESConfig(population=0), "even"),
+    (ESConfig(num_workers=0, evaluator="process"), "at least 1"),
+    (ESConfig(sigma=0.0), "sigma must be positive"),
+    (ESConfig(sigma=-1.0), "sigma must be positive"),
+])
+def test_bad_es_config(tmp_path, cfg, fragment):
+    with pytest.raises(ScnError, match=fragment):
+        train_es(RUN, cfg, str(tmp_path / "bad"))
+    assert not (tmp_path / "bad").exists()
+
+
+def test_ray_address_that_does_not_answer(tmp_path):
+    pytest.importorskip("ray")
+    start = time.time()
+    with pytest.raises(ScnError, match="does not answer"):
+        train_es(RUN, ESConfig(population=8, evaluator="ray", ray_address="127.0.0.1:1"),
+                 str(tmp_path / "ray"))
+    assert time.time() - start < 30
+
+
+def test_es_cli_bad_input(tmp_path):
+    base = [sys.executable, "-m", "scn.cli", "train", "--algo", "es", "--env", "Pendulum-v1",
+            "--total-timesteps", "1000", "--no-progress"]
+    for extra, fragment in [(["--es.population", "5"], "even"),
+                            (["--es.sigma", "0"], "sigma"),
+                            (["--backend", "envpool"], "drop --backend envpool")]:
+        out = tmp_path / "x"
+        res = subprocess.run([*base, "--out", str(out), *extra], capture_output=True, text=True,
+                             timeout=120)
+        assert res.returncode == 2 and fragment in res.stderr, res.stderr
+        assert "Traceback" not in res.stderr and not out.exists()
