@@ -1,0 +1,55 @@
+"""ES training speed against the bare simulator, and against the number of worker processes.
+
+Run: .venv/bin/python benchmarks/es_speed.py [--generations 4] [--workers 1 2]
+HalfCheetah-v5, scn-16, population 60 (the paper's 30 workers x 1 mirrored pair), 1000-step
+episodes, so one generation is 60,000 env steps. Reports steady-state ES steps/s (generations
+after the first; each includes the unperturbed-policy episode and the update) for the serial
+evaluator and for the process evaluator with each worker count, and the bare simulator rate
+measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import tempfile
+
+from ppo_vs_sb3 import bare_simulator
+from scn.trainers.es import ESConfig, train_es
+from scn.trainers.ppo import RunSpec
+
+ENV = "HalfCheetah-v5"
+
+
+def es_rate(generations: int, **cfg) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "run")
+        train_es(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
+                 ESConfig(**cfg), out)
+        with open(os.path.join(out, "progress.csv"), newline="") as f:
+            rows = list(csv.DictReader(f))
+    steps = int(rows[-1]["timesteps"]) - int(rows[0]["timesteps"])
+    return steps / (float(rows[-1]["wall_s"]) - float(rows[0]["wall_s"]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--generations", type=int, default=4)
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    args = parser.parse_args()
+    cores = len(os.sched_getaffinity(0))
+    print(f"{ENV}, scn-16, population 60; {cores} core(s) available to this process")
+    sim = bare_simulator(20000)
+    print(f"bare simulator, one process:          {sim:8.0f} steps/s")
+    serial = es_rate(args.generations)
+    print(f"ES serial evaluator:                  {serial:8.0f} steps/s = {serial / sim:.0%} "
+          "of the simulator")
+    for k in args.workers:
+        rate = es_rate(args.generations, evaluator="process", num_workers=k)
+        print(f"ES process evaluator, {k} worker(s):    {rate:8.0f} steps/s = {rate / sim:.0%} "
+              f"of one simulator process, {rate / serial:.2f}x serial")
+
+
+if __name__ == "__main__":
+    main()
