@@ -7,6 +7,7 @@ ALE) get the pip extra to install.
 from __future__ import annotations
 
 import difflib
+import warnings
 
 import gymnasium as gym
 
@@ -48,12 +49,30 @@ def check_env_id(env_id: str) -> None:
     raise ScnError(f"unknown env id {env_id!r}{hint}")
 
 
+def _quiet_mujoco() -> None:
+    """Drop the one MuJoCo warning Gymnasium's v5 XML files trigger under mujoco 4.
+
+    MuJoCo's default handler prints "compiler attribute 'settotalmass' is deprecated" at every
+    env creation and appends it to MUJOCO_LOG.TXT in the working directory (an ES population
+    creates dozens of envs). Every other MuJoCo warning still reaches Python's ``warnings``.
+    """
+    import mujoco
+
+    def handler(message: str) -> None:
+        if "'settotalmass' is deprecated" not in message:
+            warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
+    mujoco.set_mju_user_warning(handler)
+
+
 def make_env(env_id: str, **kwargs) -> gym.Env:
     """``gymnasium.make`` with clear one-line errors for unknown ids and missing extras."""
     check_env_id(env_id)
     need = _needed_extra(env_id)
     if need is not None:
         require(*need, env_id)
+        if need[0] == "mujoco":
+            _quiet_mujoco()
     try:
         return gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as e:
