@@ -2,8 +2,6 @@
 refusals and bad input."""
 
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -12,6 +10,7 @@ import jax
 import numpy as np
 import pytest
 
+from conftest import sigkill_after_rows
 from scn.errors import ScnError
 from scn.evaluate import evaluate, load_run
 from scn.policies import read_policy_file
@@ -89,16 +88,7 @@ def test_es_sigkill_then_resume_is_identical(tmp_path):
     ref = tmp_path / "ref"
     assert subprocess.run(scn_es(ref), capture_output=True, timeout=300).returncode == 0
     out = tmp_path / "killed"
-    proc = subprocess.Popen(scn_es(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    while time.time() < deadline:
-        progress = out / "progress.csv"
-        if progress.exists() and progress.read_text().count("\n") >= 3:
-            break
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    sigkill_after_rows(scn_es(out), out, rows=2)
     res = subprocess.run(scn_es(out, ("--resume",)), capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert_same_run(ref, out)

@@ -2,11 +2,8 @@
 
 import csv
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -14,6 +11,7 @@ import numpy as np
 import pytest
 from flax import serialization
 
+from conftest import sigkill_after_rows
 from scn.errors import ScnError
 from scn.evaluate import evaluate, load_run
 from scn.policies import read_policy_file
@@ -93,17 +91,7 @@ def test_same_seed_same_episodes(reference_run, tmp_path):
 
 def test_sigkill_then_resume_is_identical(reference_run, tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "scn.cli", *train_args(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    while time.time() < deadline:  # kill once three iterations are logged, mid-run
-        progress = out / "progress.csv"
-        if progress.exists() and progress.read_text().count("\n") >= 4:
-            break
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out)], out, rows=3)
     res = scn_cli(*train_args(out, extra=("--resume",)))
     assert res.returncode == 0, res.stderr
     for a, b in zip(policy_arrays(out), policy_arrays(reference_run), strict=True):
