@@ -5,7 +5,9 @@ HalfCheetah-v5, scn-16, population 60 (the paper's 30 workers x 1 mirrored pair)
 episodes, so one generation is 60,000 env steps. Reports steady-state ES steps/s (generations
 after the first; each includes the unperturbed-policy episode and the update) for the serial
 evaluator and for the process evaluator with each worker count, and the bare simulator rate
-measured in the same run.
+(random actions) measured in the same run. A MuJoCo step's cost depends on the state (contacts),
+so the serial run also reports the share of its wall time spent inside ``env.step`` itself: the
+part of ES that is the simulator, whatever the policies do.
 """
 
 from __future__ import annotations
@@ -14,12 +16,53 @@ import argparse
 import csv
 import os
 import tempfile
+import time
 
 from ppo_vs_sb3 import bare_simulator
 from scn.trainers.es import ESConfig, train_es
 from scn.trainers.ppo import RunSpec
 
 ENV = "HalfCheetah-v5"
+
+
+class TimedEnv:
+    """Delegates to an env and adds up the seconds spent in its ``step``."""
+
+    total = 0.0
+
+    def __init__(self, env):
+        self.env = env
+
+    def step(self, action):
+        start = time.perf_counter()
+        out = self.env.step(action)
+        TimedEnv.total += time.perf_counter() - start
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def simulator_share(generations: int) -> float:
+    """Fraction of a serial ES run's steady-state wall time spent inside env.step."""
+    from scn.trainers import evaluators
+
+    original = evaluators.make_env
+    evaluators.make_env = lambda env_id: TimedEnv(original(env_id))
+    marks: dict[str, float] = {}
+
+    def after_generation(_info) -> None:
+        if not marks:  # steady state: from the end of the first generation on
+            marks["start"] = time.perf_counter()
+            TimedEnv.total = 0.0
+
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            train_es(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
+                     ESConfig(), os.path.join(tmp, "run"), progress=after_generation)
+            return TimedEnv.total / (time.perf_counter() - marks["start"])
+    finally:
+        evaluators.make_env = original
 
 
 def es_rate(generations: int, **cfg) -> float:
@@ -45,6 +88,8 @@ def main() -> None:
     serial = es_rate(args.generations)
     print(f"ES serial evaluator:                  {serial:8.0f} steps/s = {serial / sim:.0%} "
           "of the simulator")
+    share = simulator_share(args.generations)
+    print(f"serial ES wall time inside env.step:  {share:8.0%} (generations after the first)")
     for k in args.workers:
         rate = es_rate(args.generations, evaluator="process", num_workers=k)
         print(f"ES process evaluator, {k} worker(s):    {rate:8.0f} steps/s = {rate / sim:.0%} "

@@ -63,5 +63,7 @@ class RunningMeanStd(NamedTuple):
 
     @staticmethod
     def from_dict(d: dict) -> RunningMeanStd:
-        return RunningMeanStd(np.asarray(d["mean"], np.float64), np.asarray(d["var"], np.float64),
-                              float(d["count"]))
+        mean, var = np.asarray(d["mean"], np.float64), np.asarray(d["var"], np.float64)
+        if mean.ndim == 0:  # scalar statistics stay Python floats (cheap per-step arithmetic)
+            return RunningMeanStd(float(mean), float(var), float(d["count"]))
+        return RunningMeanStd(mean, var, float(d["count"]))
