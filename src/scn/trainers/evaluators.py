@@ -105,6 +105,7 @@ class MemberRunner:
         noise = {int(p): perturbation(task.noise_seeds[p], n) for p in np.unique(pairs)}
         thetas = np.stack([task.theta + s * np.float32(task.sigma) * noise[int(p)]
                            for p, s in zip(pairs, signs, strict=True)])
+        rows = np.arange(P)  # members in the batched policy call
         forward = numpy_forward(self.policy, self._stacked_params(thetas), stacked=True)
         obs = np.stack([self.envs[j].reset(seed=int(task.episode_seeds[p]))[0]
                         for j, p in enumerate(pairs)]).astype(np.float64)
@@ -116,13 +117,18 @@ class MemberRunner:
         active = np.ones(P, bool)
         std = np.sqrt(task.obs_var + 1e-8)
         while active.any():
+            live = np.flatnonzero(active)
+            if len(live) <= len(rows) // 2:  # drop finished members from the batched call
+                rows = live
+                forward = numpy_forward(self.policy, self._stacked_params(thetas[rows]),
+                                        stacked=True)
             count += record & active
             obs_sum += obs * (record & active)[:, None]
             obs_sumsq += obs * obs * (record & active)[:, None]
-            obs_n = np.clip((obs - task.obs_mean) / std, -task.obs_clip, task.obs_clip)
-            out = forward(obs_n.astype(np.float32), (lengths * self.dt).astype(np.float32))
-            actions = self.policy.postprocess(out, np)
-            for j in np.flatnonzero(active):
+            obs_n = np.clip((obs[rows] - task.obs_mean) / std, -task.obs_clip, task.obs_clip)
+            out = forward(obs_n.astype(np.float32), (lengths[rows] * self.dt).astype(np.float32))
+            actions = dict(zip(rows.tolist(), self.policy.postprocess(out, np), strict=True))
+            for j in live:
                 o, r, terminated, truncated, _ = self.envs[j].step(actions[j])
                 returns[j] += r
                 lengths[j] += 1
