@@ -86,8 +86,8 @@ def print_params_table(rows: list[dict], algo: str) -> None:
 
 @dataclass(frozen=True)
 class DemoCmd:
-    """The main job: PPO trains SCN-16 and MLP-64 on HalfCheetah-v5 (500k steps each, about
-    6 minutes on 2 cores) and prints a comparison table and the learning curves.
+    """The main job: PPO trains SCN-16 and MLP-64 on HalfCheetah-v5 (500k steps each) and prints
+    a comparison table and the learning curves.
     """
 
     env: str = "HalfCheetah-v5"

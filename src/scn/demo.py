@@ -30,7 +30,7 @@ class DemoConfig:
     policies: tuple[str, ...] = ("scn-16", "mlp-64")
     """Policy specs to compare."""
     total_timesteps: int = 500_000
-    """Budget per policy (about 2.5 minutes each on one core of the development machine)."""
+    """Budget per policy."""
     seed: int = 1
     """Seed."""
     out: str = "runs/demo"
