@@ -221,3 +221,19 @@ def test_bad_eval_input(reference_run, args, fragment):
 def test_eval_of_missing_run(tmp_path):
     res = scn_cli("eval", str(tmp_path))
     assert res.returncode == 2 and "not a run directory" in res.stderr
+
+
+def test_envpool_backend_trains_and_resumes(tmp_path):
+    pytest.importorskip("envpool")
+    out = tmp_path / "envpool"
+    spec = RunSpec("Hopper-v5", "scn-16", 0, 1024, backend="envpool", checkpoint_every=1)
+
+    def stop(info):
+        if info["timesteps"] >= 512:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_ppo(spec, SMALL, str(out), progress=stop)
+    summary = train_ppo(spec, SMALL, str(out), resume=True)  # episodes in progress restart
+    assert summary["timesteps"] == 1024 and summary["episodes"] > 0
+    assert len(progress_rows(out)) == 4
