@@ -12,6 +12,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 from scn.envs import make_env
@@ -35,14 +36,19 @@ class EvalResult:
 
 
 def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_noise: float = 0.0,
-             obs_noise: float = 0.0, view: View = "full", seed: int = 0) -> EvalResult:
-    """Run ``episodes`` episodes (reset seeds ``seed, seed + 1, ...``) and return their returns."""
+             obs_noise: float = 0.0, view: View = "full", seed: int = 0,
+             env: gym.Env | None = None) -> EvalResult:
+    """Run ``episodes`` episodes (reset seeds ``seed, seed + 1, ...``) and return their returns.
+
+    ``env``: an already made ``env_id`` env to reuse (left open); by default one is made and closed.
+    """
     if episodes < 1:
         raise ScnError(f"--episodes must be at least 1, got {episodes}")
     if action_noise < 0 or obs_noise < 0:
         raise ScnError("noise std must be non-negative")
     policy.policy.check_view(view)
-    env = make_env(env_id)
+    owned = env is None
+    env = make_env(env_id) if owned else env
     rng = np.random.default_rng(seed)
     dt = float(getattr(env.unwrapped, "dt", 1.0))
     box = policy.policy.action.kind == "box"
@@ -71,7 +77,8 @@ def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_no
             returns.append(total)
             lengths.append(steps)
     finally:
-        env.close()
+        if owned:
+            env.close()
     return EvalResult(returns, lengths)
 
 

@@ -11,8 +11,8 @@ finished episodes with their raw return and length.
 * ``EnvpoolEnvs``: envpool's C++ threads (``--backend envpool``). envpool fixes its seeds at
   creation and has no state access, so a resumed run starts fresh episodes (documented).
 
-The JAX-native path (a jitted ``lax.scan`` over a functional env's ``reset`` / ``step``) is the
-other collector; trainers branch on ``isinstance(env, HostEnvs)``.
+A JAX-native collector (a jitted ``lax.scan`` over a functional env's ``reset`` / ``step``)
+will produce the same ``scn.trainers.ppo.Batch`` inside XLA.
 """
 
 from __future__ import annotations
@@ -48,7 +48,6 @@ class HostEnvs(ABC):
     observation_space: gym.Space
     action_space: gym.Space
     dt: float  # seconds per env step (Locomotor time input)
-    exact_resume: bool
 
     _lengths: np.ndarray | list[int]
 
@@ -86,8 +85,6 @@ def _dt(env: gym.Env) -> float:
 
 
 class GymnasiumEnvs(HostEnvs):
-    exact_resume = True
-
     def __init__(self, env_id: str, num_envs: int, seed: int):
         self.envs = [make_env(env_id) for _ in range(num_envs)]
         self.num_envs = num_envs
@@ -159,8 +156,6 @@ class GymnasiumEnvs(HostEnvs):
 
 
 class EnvpoolEnvs(HostEnvs):
-    exact_resume = False
-
     def __init__(self, env_id: str, num_envs: int, seed: int):
         require("envpool", "envpool", "--backend envpool")
         import envpool

@@ -155,22 +155,9 @@ def train_es(run, cfg: ESConfig, out: str, resume: bool = False, progress=None) 
         env.close()
 
 
-def _theta_return(policy, unravel, theta, stats, cfg, env, seed: int) -> tuple[float, int]:
-    """One episode of the unperturbed policy (logged as eval/theta_return, never used)."""
-    from scn.policies import InferencePolicy
-
-    actor = InferencePolicy(policy, unravel(theta), stats, cfg.obs_clip)
-    dt = float(getattr(env.unwrapped, "dt", 1.0))
-    obs, _ = env.reset(seed=seed)
-    total, steps, done = 0.0, 0, False
-    while not done:
-        obs, r, terminated, truncated, _ = env.step(actor.act(obs, steps * dt))
-        total, steps, done = total + float(r), steps + 1, terminated or truncated
-    return total, steps
-
-
 def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
-    from scn.policies import ravel, save_policy
+    from scn.evaluate import evaluate
+    from scn.policies import InferencePolicy, ravel, save_policy
     from scn.trainers.evaluators import Task, perturbation
 
     flat, unravel = ravel(policy.init(jax.random.key(run.seed)))
@@ -201,8 +188,10 @@ def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
         updates, opt_state = optimizer.update(-grad + cfg.l2_coef * theta, opt_state)
         theta = np.asarray(optax.apply_updates(theta, updates), np.float32)
         stats = merge_obs_stats(stats, res)
-        theta_ret, theta_len = _theta_return(policy, unravel, theta, stats, cfg, env,
-                                             int(rng.integers(2**31)))
+        # one episode of the unperturbed policy: logged as eval/theta_return, never used
+        probe = evaluate(InferencePolicy(policy, unravel(theta), stats, cfg.obs_clip),
+                         run.env_id, episodes=1, seed=int(rng.integers(2**31)), env=env)
+        theta_ret, theta_len = probe.returns[0], probe.lengths[0]
         generation += 1
         timesteps += int(res.lengths.sum())
         rundir.log_episodes([(timesteps, r, int(n)) for r, n in
