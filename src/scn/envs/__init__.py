@@ -1,5 +1,12 @@
-"""Environments: Gymnasium ids behind one ``make_env``; our JAX-native driving envs come later."""
+"""Environments: Gymnasium ids behind one ``make_env``, and our JAX-native driving envs.
 
+Importing this package registers the JAX-native ids (``scn/UnprotectedLeftTurn-v0``,
+``scn/Merge-v0``) with Gymnasium, so ``gymnasium.make`` and ``gymnasium.make_vec`` know them.
+"""
+
+from scn.envs.jax_envs import is_jax_env, jax_env_ids, make_jax_env, register_all
 from scn.envs.make import check_env_id, env_spaces, make_env
 
-__all__ = ["check_env_id", "env_spaces", "make_env"]
+register_all()
+
+__all__ = ["check_env_id", "env_spaces", "is_jax_env", "jax_env_ids", "make_env", "make_jax_env"]

@@ -11,8 +11,8 @@ finished episodes with their raw return and length.
 * ``EnvpoolEnvs``: envpool's C++ threads (``--backend envpool``). envpool fixes its seeds at
   creation and has no state access, so a resumed run starts fresh episodes (documented).
 
-A JAX-native collector (a jitted ``lax.scan`` over a functional env's ``reset`` / ``step``)
-will produce the same ``scn.trainers.ppo.Batch`` inside XLA.
+For JAX-native envs, ``scn.trainers.jax_collector`` produces the same ``scn.trainers.ppo.Batch``
+inside XLA (a jitted ``lax.scan`` over the functional env's batched step).
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ import numpy as np
 from scn.envs import make_env
 from scn.errors import ScnError, require
 
-Backend = Literal["gymnasium", "envpool"]
-BACKENDS = ("gymnasium", "envpool")
+# "jax": JAX-native envs stepped inside XLA (scn.trainers.jax_collector)
+Backend = Literal["gymnasium", "envpool", "jax"]
+BACKENDS = ("gymnasium", "envpool", "jax")
 
 
 @dataclass(frozen=True)
@@ -208,4 +209,6 @@ def make_host_envs(env_id: str, num_envs: int, seed: int,
         return GymnasiumEnvs(env_id, num_envs, seed)
     if backend == "envpool":
         return EnvpoolEnvs(env_id, num_envs, seed)
+    if backend == "jax":
+        raise ScnError("--backend jax runs JAX-native envs inside XLA; it has no host envs")
     raise ScnError(f"unknown backend {backend!r}: accepted: {', '.join(BACKENDS)}")

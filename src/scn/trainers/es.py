@@ -83,8 +83,9 @@ class ESConfig:
     """Probability that a member's rollout contributes to the observation statistics."""
     obs_clip: float = 5.0
     """Clip normalised observations to +-obs_clip."""
-    evaluator: Literal["serial", "process", "ray"] = "serial"
-    """Where members are evaluated: this process, local worker processes, or Ray actors."""
+    evaluator: Literal["serial", "process", "ray", "jax"] = "serial"
+    """Where members are evaluated: this process, local worker processes, Ray actors, or (for
+    JAX-native envs) inside XLA, the whole population as one batch of envs."""
     num_workers: int = 2
     """Worker processes / Ray actors (process and ray evaluators)."""
     ray_address: str | None = None
@@ -111,6 +112,14 @@ def make_evaluator(cfg: ESConfig, env_id: str, policy_spec: str):
         return evaluators.SerialEvaluator(env_id, policy_spec)
     if cfg.evaluator == "process":
         return evaluators.ProcessEvaluator(env_id, policy_spec, cfg.num_workers)
+    if cfg.evaluator == "jax":
+        from scn.envs import is_jax_env, jax_env_ids
+        from scn.trainers.jax_collector import JaxEvaluator
+
+        if not is_jax_env(env_id):
+            raise ScnError(f"--es.evaluator jax needs a JAX-native env ({', '.join(jax_env_ids())})"
+                           f"; {env_id} runs with serial, process or ray")
+        return JaxEvaluator(env_id, policy_spec)
     from scn.trainers.ray_evaluator import RayEvaluator
 
     return RayEvaluator(env_id, policy_spec, cfg.num_workers, cfg.ray_address)

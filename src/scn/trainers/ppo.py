@@ -269,6 +269,48 @@ def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int,
     return batch, obs_n, finished
 
 
+class HostCollector:
+    """Host envs + ``HostAgent`` behind the collector interface the training loop uses.
+
+    ``collect(policy_params) -> (Batch, [(t, return, length), ...])``, ``state_dict`` /
+    ``load_state_dict`` and ``obs_rms``; ``scn.trainers.jax_collector.JaxCollector`` is the other.
+    """
+
+    def __init__(self, envs: HostEnvs, policy: Policy, cfg: PPOConfig, seed: int):
+        self.envs, self.cfg = envs, cfg
+        self.agent = HostAgent(policy, cfg, envs.num_envs, seed)
+        bounded = policy.action.kind == "box"
+        self.low = np.asarray(policy.action.low, np.float32) if bounded else None
+        self.high = np.asarray(policy.action.high, np.float32) if bounded else None
+        self.obs_n = None
+
+    def start(self) -> None:
+        """Begin the first episodes (a resumed run calls ``load_state_dict`` instead)."""
+        self.obs_n = self.agent.observe(self.envs.reset())
+
+    @property
+    def obs_rms(self) -> RunningMeanStd:
+        return self.agent.obs_rms
+
+    def collect(self, pi_params):
+        self.agent.set_params(pi_params)
+        batch, self.obs_n, finished = collect(self.envs, self.agent, self.obs_n,
+                                              self.cfg.num_steps, self.low, self.high)
+        return batch, [(t, ep.ret, ep.length) for t, ep in finished]
+
+    def state_dict(self) -> dict:
+        return {"agent": self.agent.state_dict(), "envs": self.envs.state_dict()}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.agent.load_state_dict(d["agent"])
+        raw_obs = self.envs.load_state_dict(d["envs"])
+        self.obs_n = (self.agent.obs_rms.normalize(raw_obs, self.cfg.clip_obs) if
+                      self.cfg.norm_obs else raw_obs).astype(np.float32)
+
+    def close(self) -> None:
+        self.envs.close()
+
+
 # -- training loop -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RunSpec:
@@ -302,22 +344,47 @@ def train_ppo(run: RunSpec, cfg: PPOConfig, out: str, resume: bool = False,
     run.check()
     cfg.check()
     # Validate env id, backend and spec before anything is written.
-    envs = make_host_envs(run.env_id, cfg.num_envs, run.seed, run.backend)
+    collector, policy = make_collector(run, cfg)
     try:
-        policy = make_policy(run.policy, "ppo", envs.observation_space, envs.action_space)
         rundir = RunDir(out, {"algo": "ppo", **asdict(run), "ppo": asdict(cfg)}, resume=resume)
         if rundir.finished:
             return json.loads((rundir.path / "summary.json").read_text())
         checkpoint = rundir.load_checkpoint() if resume else None
         try:
-            return _train(run, cfg, policy, rundir, envs, checkpoint, progress)
+            return _train(run, cfg, policy, rundir, collector, checkpoint, progress)
         finally:
             rundir.close()
     finally:
+        collector.close()
+
+
+def make_collector(run: RunSpec, cfg: PPOConfig):
+    """``(collector, policy)`` for the run's env and backend (host envs, or XLA for JAX envs)."""
+    from scn.envs import is_jax_env
+
+    if run.backend == "jax":
+        if not is_jax_env(run.env_id):
+            from scn.envs import jax_env_ids
+
+            raise ScnError(f"--backend jax needs a JAX-native env ({', '.join(jax_env_ids())}); "
+                           f"{run.env_id} runs with --backend gymnasium or envpool")
+        from scn.envs import make_jax_env
+        from scn.envs.jax_envs import spaces
+        from scn.trainers.jax_collector import JaxCollector
+
+        env = make_jax_env(run.env_id)
+        policy = make_policy(run.policy, "ppo", *spaces(env))
+        return JaxCollector(env, policy, cfg, run.seed + 1), policy
+    envs = make_host_envs(run.env_id, cfg.num_envs, run.seed, run.backend)
+    try:
+        policy = make_policy(run.policy, "ppo", envs.observation_space, envs.action_space)
+    except BaseException:
         envs.close()
+        raise
+    return HostCollector(envs, policy, cfg, run.seed + 1), policy
 
 
-def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: HostEnvs,
+def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collector,
            checkpoint, progress):
     critic = make_critic(policy.obs_shape)
     num_updates = max(1, run.total_timesteps // cfg.batch_size)
@@ -331,35 +398,27 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: H
     params = {"policy": policy.init(key_policy), "critic": critic.init(key_critic, dummy)}
     state = PPOState(params, optimizer.init(params), jax.random.key_data(key_update))
     update = make_update(policy, critic, cfg, optimizer)
-    agent = HostAgent(policy, cfg, envs.num_envs, run.seed + 1)
-    bounded = policy.action.kind == "box"
-    low = np.asarray(policy.action.low, np.float32) if bounded else None
-    high = np.asarray(policy.action.high, np.float32) if bounded else None
 
     start_iter, timesteps, wall_before = 0, 0, 0.0
     if checkpoint is None:
-        obs_n = agent.observe(envs.reset())
+        collector.start()
     else:
         ck = checkpoint["state"]
         state = serialization.from_state_dict(state, ck["ppo"])
-        agent.load_state_dict(ck["agent"])
+        collector.load_state_dict(ck)
         start_iter, timesteps, wall_before = ck["iteration"], checkpoint["timesteps"], ck["wall"]
-        raw_obs = envs.load_state_dict(ck["envs"])
-        obs_n = (agent.obs_rms.normalize(raw_obs, cfg.clip_obs) if cfg.norm_obs
-                 else raw_obs).astype(np.float32)
     rundir.open_logs(checkpoint)
 
     def save(iteration: int, final: bool = False):
-        rundir.save_checkpoint({"ppo": serialization.to_state_dict(state), "agent":
-                                agent.state_dict(), "envs": envs.state_dict(),
-                                "iteration": iteration, "wall": wall}, timesteps, final)
+        rundir.save_checkpoint({"ppo": serialization.to_state_dict(state),
+                                **collector.state_dict(), "iteration": iteration, "wall": wall},
+                               timesteps, final)
 
     t0 = time.perf_counter()
     wall = wall_before
     for iteration in range(start_iter, num_updates):
         it_start = time.perf_counter()
-        agent.set_params(state.params["policy"])
-        batch, obs_n, finished = collect(envs, agent, obs_n, cfg.num_steps, low, high)
+        batch, finished = collector.collect(state.params["policy"])
         state, metrics = update(state, batch)
         metrics = jax.device_get(metrics)
         if not all(math.isfinite(float(v)) for v in metrics.values()):
@@ -369,8 +428,8 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: H
                 f"checkpoint is {rundir.latest} (resume with --resume), or lower --learning-rate")
         base = timesteps
         timesteps += cfg.batch_size
-        rundir.log_episodes([(base + (t + 1) * cfg.num_envs, ep.ret, ep.length)
-                             for t, ep in finished])
+        rundir.log_episodes([(base + (t + 1) * cfg.num_envs, ret, length)
+                             for t, ret, length in finished])
         wall = wall_before + time.perf_counter() - t0
         sps = cfg.batch_size / (time.perf_counter() - it_start)
         recent = rundir.episode_returns[-10:]
@@ -392,7 +451,7 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, envs: H
     if start_iter >= num_updates:  # resumed after the last checkpoint
         save(num_updates, final=True)
     save_policy(rundir.path / "policy.scn", policy, state.params["policy"],
-                agent.obs_rms if cfg.norm_obs else None, cfg.clip_obs,
+                collector.obs_rms if cfg.norm_obs else None, cfg.clip_obs,
                 metadata={"env_id": run.env_id, "timesteps": timesteps})
     return rundir.write_summary({
         "algo": "ppo", "env_id": run.env_id, "policy": run.policy, "seed": run.seed,

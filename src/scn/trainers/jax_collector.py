@@ -1,0 +1,197 @@
+"""Rollouts of JAX-native envs inside XLA: PPO's ``--backend jax``, ES's ``--es.evaluator jax``.
+
+PPO: ``JaxCollector.collect`` is one jitted ``lax.scan`` over ``num_steps`` batched env steps that
+samples actions, steps and auto-resets the envs, updates the observation and return statistics
+(Baselines' VecNormalize, as the host agent does) and returns the same ``ppo.Batch`` the host
+collector builds, plus the finished episodes. The whole carry (env states, keys, statistics) is
+checkpointed, so a resumed run continues bit for bit.
+
+ES: ``JaxEvaluator`` plays every member of a generation as one batch of envs, one episode each,
+with the members' policies applied through ``vmap`` over their parameter vectors.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from scn.envs import make_jax_env
+from scn.running_stats import RunningMeanStd
+
+
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def to_host(tree) -> Any:
+    """A pytree with typed PRNG keys replaced by their raw data, as numpy (for checkpoints)."""
+    return jax.tree.map(lambda x: np.asarray(jax.random.key_data(x) if _is_key(x) else x), tree)
+
+
+def from_host(template, tree) -> Any:
+    """Inverse of ``to_host`` given a template pytree of the same structure."""
+    return jax.tree.map(lambda t, x: jax.random.wrap_key_data(jnp.asarray(x)) if _is_key(t)
+                        else jnp.asarray(x, t.dtype), template, tree)
+
+
+class Carry(NamedTuple):
+    """Everything a PPO rollout carries from one step (and iteration) to the next."""
+
+    env_state: Any
+    obs_n: jax.Array  # [B, obs] normalised observation the policy sees next
+    obs_rms: RunningMeanStd
+    ret_rms: RunningMeanStd
+    ret: jax.Array  # [B] running discounted return, for reward scaling
+    ep_return: jax.Array  # [B] raw return of the episode in progress
+    ep_length: jax.Array  # [B]
+    key: jax.Array
+
+
+class JaxCollector:
+    """The PPO collector for a JAX-native env (same role as ``ppo.collect`` + ``HostAgent``)."""
+
+    def __init__(self, env, policy, cfg, seed: int):
+        """``env``: a functional env (``scn.envs.make_jax_env``); ``cfg``: a ``PPOConfig``."""
+        from scn.trainers.ppo import Batch
+
+        self.env = env
+        self.policy, self.cfg, n = policy, cfg, cfg.num_envs
+        low, high = np.float32(env.action_low), np.float32(env.action_high)
+        clip_obs, clip_r = cfg.clip_obs, cfg.clip_reward
+
+        def observe(obs_rms, obs):
+            if not cfg.norm_obs:
+                return obs_rms, obs
+            obs_rms = obs_rms.update(obs)
+            return obs_rms, obs_rms.normalize(obs, clip_obs).astype(jnp.float32)
+
+        def step(pi_params, c: Carry, _):
+            key, k_act, k_env = jax.random.split(c.key, 3)
+            times = (c.env_state.t * env.dt).astype(jnp.float32)
+            action = policy.dist(pi_params, c.obs_n, times).sample(k_act)
+            env_state, obs, reward, done, _ = env.autoreset_step_batch(
+                c.env_state, jnp.clip(action, low, high), jax.random.split(k_env, n))
+            ep_return, ep_length = c.ep_return + reward, c.ep_length + 1
+            ret, ret_rms, scaled = c.ret, c.ret_rms, reward
+            if cfg.norm_reward:
+                ret = ret * cfg.gamma + reward
+                ret_rms = ret_rms.update(ret)
+                scaled = jnp.clip(reward / jnp.sqrt(ret_rms.var + 1e-8), -clip_r, clip_r)
+                ret = ret * (1.0 - done)
+            obs_rms, obs_n = observe(c.obs_rms, obs)
+            out = (c.obs_n, times, action, scaled, done.astype(jnp.float32), ep_return, ep_length)
+            keep = 1 - done.astype(jnp.int32)
+            c = Carry(env_state, obs_n, obs_rms, ret_rms, ret, ep_return * keep, ep_length * keep,
+                      key)
+            return c, out
+
+        @jax.jit
+        def collect(pi_params, c: Carry):
+            c, (obs, times, actions, rewards, dones, ep_ret, ep_len) = jax.lax.scan(
+                lambda c, x: step(pi_params, c, x), c, None, length=cfg.num_steps)
+            return c, Batch(obs, times, actions, rewards, dones, c.obs_n), (dones, ep_ret,
+                                                                            ep_len)
+
+        def init(seed):
+            key_env, key = jax.random.split(jax.random.key(seed))
+            env_state, obs = env.reset_batch(jax.random.split(key_env, n))
+            obs_rms, obs_n = observe(RunningMeanStd(jnp.zeros(env.obs_size), jnp.ones(
+                env.obs_size), jnp.float32(1e-4)), obs)
+            return Carry(env_state, obs_n, obs_rms, RunningMeanStd(jnp.float32(0.0), jnp.float32(
+                1.0), jnp.float32(1e-4)), jnp.zeros(n), jnp.zeros(n), jnp.zeros(n, jnp.int32), key)
+
+        self._collect = collect
+        self.carry = jax.jit(init)(seed)
+
+    @property
+    def obs_rms(self) -> RunningMeanStd:
+        m = self.carry.obs_rms
+        return RunningMeanStd(np.asarray(m.mean, np.float64), np.asarray(m.var, np.float64),
+                              float(m.count))
+
+    def start(self) -> None:
+        """The first episodes began at construction (a resumed run loads its carry instead)."""
+
+    def close(self) -> None:
+        pass
+
+    def collect(self, pi_params):
+        """One iteration's rollout: ``(Batch, [(t, return, length), ...])`` of finished episodes."""
+        self.carry, batch, (dones, ep_ret, ep_len) = self._collect(pi_params, self.carry)
+        dones, ep_ret, ep_len = jax.device_get((dones, ep_ret, ep_len))
+        ts, envs = np.nonzero(dones)
+        return batch, [(int(t), float(ep_ret[t, i]), int(ep_len[t, i])) for t, i in
+                       zip(ts, envs, strict=True)]
+
+    def state_dict(self) -> dict:
+        return {"carry": serialization.to_state_dict(to_host(self.carry))}
+
+    def load_state_dict(self, d: dict) -> None:
+        host = serialization.from_state_dict(to_host(self.carry), d["carry"])
+        self.carry = from_host(self.carry, host)
+
+
+class JaxEvaluator:
+    """ES members evaluated inside XLA: one batch of envs, one episode per member."""
+
+    def __init__(self, env_id: str, policy_spec: str):
+        from scn.policies import make_policy, ravel
+
+        self.env = env = make_jax_env(env_id)
+        from scn.envs.jax_envs import spaces
+
+        self.policy = policy = make_policy(policy_spec, "es", *spaces(env))
+        _, unravel = ravel(policy.init(jax.random.key(0)))
+
+        def act(theta, obs, t):
+            return policy.act(unravel(theta), obs[None], t[None])[0]
+
+        @jax.jit
+        def rollout(thetas, keys, record, mean, var, clip):
+            """``thetas [M, n]``, ``keys [M]`` -> returns, lengths, obs count/sum/sumsq."""
+            m = thetas.shape[0]
+            state, obs = env.reset_batch(keys)
+
+            def step(c, _):
+                state, obs, alive, ret, length, cnt, s, sq = c
+                w = (alive & record).astype(jnp.float32)[:, None]
+                cnt, s, sq = cnt + w[:, 0], s + w * obs, sq + w * obs * obs
+                z = jnp.clip((obs - mean) / jnp.sqrt(var + 1e-8), -clip, clip)
+                times = (state.t * env.dt).astype(jnp.float32)
+                a = jax.vmap(act)(thetas, z.astype(jnp.float32), times)
+                state, obs, reward, done, _ = env.step_batch(state, a)
+                ret = ret + reward * alive
+                length = length + alive
+                alive = alive & ~done.astype(bool)
+                return (state, obs, alive, ret, length, cnt, s, sq), None
+
+            zeros = jnp.zeros((m, env.obs_size))
+            c0 = (state, obs, jnp.ones(m, bool), jnp.zeros(m), jnp.zeros(m, jnp.int32),
+                  jnp.zeros(m), zeros, zeros)
+            c, _ = jax.lax.scan(step, c0, None, length=env.max_steps)
+            return c[3:]
+
+        self._rollout = rollout
+
+    def evaluate(self, task):
+        from scn.trainers.evaluators import MemberResults, perturbation
+
+        h = len(task.noise_seeds)
+        noise = np.stack([perturbation(s, task.theta.size) for s in task.noise_seeds])
+        thetas = np.concatenate([task.theta + task.sigma * noise, task.theta - task.sigma * noise])
+        seeds = np.concatenate([task.episode_seeds, task.episode_seeds])
+        keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
+        ret, length, cnt, s, sq = jax.device_get(self._rollout(
+            jnp.asarray(thetas, jnp.float32), keys, jnp.asarray(task.record_obs),
+            jnp.asarray(task.obs_mean, jnp.float32), jnp.asarray(task.obs_var, jnp.float32),
+            task.obs_clip))
+        return MemberResults(np.arange(2 * h), np.asarray(ret, np.float64),
+                             np.asarray(length, np.int64), np.asarray(cnt, np.int64),
+                             np.asarray(s, np.float64), np.asarray(sq, np.float64))
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,106 @@
+"""The XLA collectors (PPO --backend jax, ES --es.evaluator jax) and the Gymnasium faces of
+JAX-native envs, on a tiny functional env (tests/jax_toy_env.py)."""
+
+import json
+
+import gymnasium as gym
+import jax
+import numpy as np
+import pytest
+
+from scn.envs.jax_envs import register_jax_env
+from scn.errors import ScnError
+from scn.policies import ravel
+from scn.trainers.es import ESConfig, make_evaluator
+from scn.trainers.evaluators import Task
+from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+
+ENV = "scn-test/PointMass-v0"
+register_jax_env(ENV, "jax_toy_env:make_point_mass")
+CFG = PPOConfig(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=2)
+
+
+def test_gymnasium_faces():
+    env = gym.make(ENV)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (3,) and env.action_space.shape == (1,)
+    obs2, reward, terminated, truncated, info = env.step(np.array([0.5], np.float32))
+    assert isinstance(reward, float) and not terminated and not truncated and "goal" in info
+    with pytest.raises(ScnError, match="not finite"):
+        env.step(np.array([np.nan], np.float32))
+    vec = gym.make_vec(ENV, num_envs=4, vectorization_mode="vector_entry_point")
+    obs, _ = vec.reset(seed=0)
+    assert obs.shape == (4, 3)
+    for _ in range(60):  # past the 50-step limit: every env has reset itself once
+        obs, rewards, terminated, truncated, _ = vec.step(np.zeros((4, 1), np.float32))
+    assert obs.shape == (4, 3) and rewards.shape == (4,)
+    with pytest.raises(ScnError, match="NaN"):
+        vec.step(np.full((4, 1), np.nan, np.float32))
+
+
+def test_ppo_jax_backend_runs_and_is_deterministic(tmp_path):
+    run = RunSpec(ENV, "scn-16", 1, 4 * CFG.batch_size, "jax", checkpoint_every=1)
+    a = train_ppo(run, CFG, str(tmp_path / "a"))
+    b = train_ppo(run, CFG, str(tmp_path / "b"))
+    assert a["timesteps"] == 4 * CFG.batch_size and a["episodes"] > 0
+    assert (tmp_path / "a/episodes.csv").read_text() == (tmp_path / "b/episodes.csv").read_text()
+    rows = (tmp_path / "a/episodes.csv").read_text().splitlines()[1:]
+    assert all(int(r.split(",")[2]) <= 50 for r in rows)  # lengths within the time limit
+
+
+def test_ppo_jax_backend_resumes_exactly(tmp_path):
+    run = RunSpec(ENV, "mlp-64", 2, 6 * CFG.batch_size, "jax", checkpoint_every=2)
+    full = train_ppo(run, CFG, str(tmp_path / "full"))
+
+    def crash(info):
+        if info["timesteps"] >= 3 * CFG.batch_size:  # one iteration past the 2nd checkpoint
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_ppo(run, CFG, str(tmp_path / "cut"), progress=crash)
+    assert not (tmp_path / "cut/summary.json").exists()
+    resumed = train_ppo(run, CFG, str(tmp_path / "cut"), resume=True)
+    for k in ("timesteps", "episodes", "final_reward", "average_episodic_reward"):
+        assert resumed[k] == full[k]
+    assert (tmp_path / "cut/episodes.csv").read_text() == \
+        (tmp_path / "full/episodes.csv").read_text()
+    assert (tmp_path / "cut/policy.scn").read_bytes() == (tmp_path / "full/policy.scn").read_bytes()
+
+
+def test_ppo_jax_backend_learns_point_mass(tmp_path):
+    s = train_ppo(RunSpec(ENV, "scn-16", 1, 100_000, "jax"),
+                  PPOConfig(num_envs=16, num_steps=128, num_minibatches=4, update_epochs=4),
+                  str(tmp_path / "run"))
+    # a random policy scores about -50 (|x| ~ 1 for 50 steps); reaching the origin scores > -10
+    rets = [float(r.split(",")[1]) for r in
+            (tmp_path / "run/episodes.csv").read_text().splitlines()[1:]]
+    print(np.mean(rets[:100]), s["final_reward"])
+    assert np.mean(rets[:100]) < -35 and s["final_reward"] > -20
+
+
+def test_jax_backend_needs_a_jax_env(tmp_path):
+    with pytest.raises(ScnError, match="JAX-native"):
+        train_ppo(RunSpec("InvertedPendulum-v5", "scn-16", 1, 1000, "jax"), CFG,
+                  str(tmp_path / "x"))
+    with pytest.raises(ScnError, match="JAX-native"):
+        make_evaluator(ESConfig(evaluator="jax"), "InvertedPendulum-v5", "scn-16")
+    assert not (tmp_path / "x").exists()
+
+
+def test_es_jax_evaluator_matches_serial():
+    results = {}
+    for name in ("serial", "jax"):
+        ev = make_evaluator(ESConfig(population=8, evaluator=name), ENV, "scn-16")
+        policy = ev.runner.policy if name == "serial" else ev.policy
+        theta = np.asarray(ravel(policy.init(jax.random.key(0)))[0], np.float32)
+        record = np.array([1, 0, 0, 1, 0, 0, 0, 1], bool)
+        task = Task(theta, 0.1, np.arange(4) + 10, np.arange(4) + 100, record, np.zeros(3),
+                    np.ones(3), 5.0)
+        results[name] = ev.evaluate(task)
+        ev.close()
+    s, j = results["serial"], results["jax"]
+    np.testing.assert_array_equal(s.lengths, j.lengths)
+    np.testing.assert_array_equal(s.obs_count, j.obs_count)
+    np.testing.assert_allclose(s.returns, j.returns, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(s.obs_sum, j.obs_sum, rtol=1e-4, atol=1e-3)
+    assert json.dumps(s.lengths.tolist())  # results are plain numpy
