@@ -1,0 +1,341 @@
+"""write_report on a runs directory built by hand: the numbers in its tables, its figures, what
+it lists as missing / incomplete / skipped, and that it leaves RUNS_DIR untouched."""
+
+import csv
+import hashlib
+import json
+import math
+import sys
+from pathlib import Path
+
+import jax
+import pytest
+
+from scn.errors import ScnError
+from scn.experiments.report import load_inventory, write_report
+from scn.policies import ActionSpace, count_params, make_policy, save_policy
+
+PIL = pytest.importorskip("PIL.Image")
+pytest.importorskip("matplotlib")
+pytest.importorskip("rliable")
+
+OBS, ACT = (5,), ActionSpace.box(2)
+EPISODES, EP_LEN = 150, 1000
+# (env, policy) -> per seed (c, d): 50 episodes returning c, then 100 returning d, so that
+# final reward = d and average episodic reward = (50 c + 100 d) / 150
+RUNS = {
+    ("EnvA-v0", "scn-16"): {1: (0, 300), 2: (0, 500)},
+    ("EnvA-v0", "mlp-64"): {1: (200, 200), 2: (200, 200)},
+    ("EnvA-v0", "linear"): {1: (100, 100), 2: (140, 140)},
+    ("EnvA-v0", "mlp-16"): {1: (50, 50), 2: (70, 70)},
+    ("EnvB-v0", "scn-16"): {1: (30, 90), 2: (30, 110)},
+    ("EnvB-v0", "mlp-64"): {1: (100, 100), 2: (100, 140)},
+}
+# policy files (seed 1) only for EnvA's policies and EnvB's scn-16: EnvB's mlp-64 count is
+# built from the spaces in EnvB's scn-16 file
+POLICY_FILES = {k for k in RUNS if k[0] == "EnvA-v0"} | {("EnvB-v0", "scn-16")}
+
+
+def run_path(env, policy, seed, algo="ppo"):
+    return f"{env.replace('/', '_')}/{algo}/{policy}/seed-{seed}"
+
+
+def write_run(root, env, policy, seed, returns, finished=True, algo="ppo", policy_file=False):
+    d = root / run_path(env, policy, seed, algo)
+    d.mkdir(parents=True)
+    cfg = {"algo": algo, "env_id": env, "policy": policy, "seed": seed,
+           "total_timesteps": EPISODES * EP_LEN}
+    (d / "config.json").write_text(json.dumps(cfg))
+    with open(d / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["timesteps", "return", "length"])
+        for i, r in enumerate(returns):
+            w.writerow([(i + 1) * EP_LEN, r, EP_LEN])
+    with open(d / "progress.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["iteration", "timesteps", "episodes"])
+        for i in range(0, len(returns), 10):
+            w.writerow([i // 10 + 1, (i + 10) * EP_LEN, i + 10])
+    if policy_file:
+        pol = make_policy(policy, algo, OBS, ACT)
+        save_policy(d / "policy.scn", pol, pol.init(jax.random.key(seed)))
+    if finished:
+        (d / "summary.json").write_text(json.dumps({
+            "timesteps": len(returns) * EP_LEN, "status": "finished", "episodes": len(returns)}))
+    return d
+
+
+def write_eval(root, env, policy, seed, mean, module="full", noise="none", std=0.0):
+    name = f"{env}_{policy}_{module}_{noise}_{std}_seed{seed}.json"
+    path = root / "evals" / env / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({
+        "env_id": env, "algo": "ppo", "policy": policy, "seed": seed, "module": module,
+        "noise": noise, "noise_std": std, "episodes": 10, "mean_return": mean, "std_return": 1.0,
+        "returns": [mean] * 10, "sources": [run_path(env, policy, seed)]}))
+    return path.relative_to(root).as_posix()
+
+
+# evals: (policy, module, noise, std) -> per-seed mean returns
+EVALS = {
+    ("scn-16", "full", "none", 0.0): (400, 420),
+    ("mlp-64", "full", "none", 0.0): (200, 220),
+    ("scn-16", "full", "action", 0.1): (380, 400),
+    ("scn-16", "full", "action", 0.2): (300, 340),
+    ("mlp-64", "full", "action", 0.1): (150, 170),
+    ("mlp-64", "full", "action", 0.2): (100, 100),
+    ("scn-16", "full", "obs", 0.1): (410, 410),
+    ("mlp-64", "full", "obs", 0.1): (100, 120),
+    ("scn-16", "linear", "none", 0.0): (100, 120),
+    ("linear", "full", "none", 0.0): (200, 240),
+    ("scn-16", "nonlinear", "none", 0.0): (10, 14),
+    ("mlp-16", "full", "none", 0.0): (100, 140),
+    ("pseudo-scn-16", "full", "none", 0.0): (41, 41),
+}
+
+
+def build_runs_dir(root: Path) -> Path:
+    cells, evaluations = [], []
+    for (env, policy), seeds in RUNS.items():
+        for seed, (c, d) in seeds.items():
+            write_run(root, env, policy, seed, [c] * 50 + [d] * 100,
+                      policy_file=seed == 1 and (env, policy) in POLICY_FILES)
+            cells.append({"algo": "ppo", "env_id": env, "policy": policy, "seed": seed,
+                          "total_timesteps": EPISODES * EP_LEN,
+                          "path": run_path(env, policy, seed)})
+    # in the manifest: one run never started, one killed at 40 of 150 episodes (a torn last line)
+    cells.append({"algo": "ppo", "env_id": "EnvB-v0", "policy": "mlp-64", "seed": 3,
+                  "total_timesteps": EPISODES * EP_LEN, "path": run_path("EnvB-v0", "mlp-64", 3)})
+    d = write_run(root, "EnvB-v0", "scn-16", 3, [1000.0] * 40, finished=False)
+    with open(d / "episodes.csv", "a") as f:
+        f.write("41000,12")
+    cells.append({"algo": "ppo", "env_id": "EnvB-v0", "policy": "scn-16", "seed": 3,
+                  "total_timesteps": EPISODES * EP_LEN, "path": run_path("EnvB-v0", "scn-16", 3)})
+    # a run the sweep recorded as failed (its process died with an error line)
+    write_run(root, "EnvB-v0", "mlp-64", 4, [5.0] * 5, finished=False)
+    cells.append({"algo": "ppo", "env_id": "EnvB-v0", "policy": "mlp-64", "seed": 4,
+                  "total_timesteps": EPISODES * EP_LEN, "path": run_path("EnvB-v0", "mlp-64", 4),
+                  "status": "failed", "error": "scn: error: PPO loss became NaN"})
+    # corrupt: a config that is not JSON, and a finished run whose episodes.csv is garbage
+    bad = root / run_path("EnvA-v0", "mlp-64", 9)
+    bad.mkdir(parents=True)
+    (bad / "config.json").write_text("{not json")
+    garbage = write_run(root, "EnvA-v0", "linear", 8, [1.0, 2.0])
+    (garbage / "episodes.csv").write_text("timesteps,return,length\n1000,abc,1000\n2000,2,1000\n")
+    for (policy, module, noise, std), values in EVALS.items():
+        for seed, mean in zip((1, 2), values, strict=True):
+            rel = write_eval(root, "EnvA-v0", policy, seed, mean, module, noise, std)
+            evaluations.append({"env_id": "EnvA-v0", "algo": "ppo", "policy": policy,
+                                "seed": seed, "module": module, "noise": noise,
+                                "noise_std": std, "path": rel})
+    evaluations.append({"env_id": "EnvA-v0", "algo": "ppo", "policy": "scn-16", "seed": 3,
+                        "module": "full", "noise": "none", "noise_std": 0.0,
+                        "path": "evals/EnvA-v0/never-written.json"})
+    (root / "evals" / "EnvA-v0" / "foreign.json").write_text("[1, 2, 3]")
+    (root / "notes.txt").write_text("not a run")
+    (root / "sweep.json").write_text(json.dumps(
+        {"experiment": "fixture", "cells": cells, "evaluations": evaluations}))
+    return root
+
+
+def snapshot(root: Path, exclude: Path | None = None) -> dict[str, tuple[str, int]]:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if exclude is not None and (p == exclude or exclude in p.parents):
+            continue
+        st = p.stat()
+        out[p.relative_to(root).as_posix()] = (
+            hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir", st.st_mtime_ns)
+    return out
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def row(rows, **match):
+    """The one CSV row whose columns equal ``match`` (numbers compared as floats)."""
+    def eq(cell, v):
+        return float(cell) == v if isinstance(v, float) else cell == str(v)
+
+    found = [r for r in rows if all(eq(r[k], v) for k, v in match.items())]
+    assert len(found) == 1, (match, found)
+    return found[0]
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = build_runs_dir(tmp_path_factory.mktemp("runs"))
+    before = snapshot(root)
+    out = tmp_path_factory.mktemp("out") / "report"
+    md = write_report(root, out, reps=500)
+    return root, out, md, before
+
+
+def count(policy):
+    return count_params(make_policy(policy, "ppo", OBS, ACT)).network
+
+
+def test_training_table(report):
+    _, out, _, _ = report
+    rows = read_csv(out / "training.csv")
+    scn = row(rows, env_id="EnvA-v0", policy="scn-16")
+    assert (scn["seeds"], scn["expected"], scn["seed_ids"]) == ("2", "2", "1 2")
+    assert float(scn["final_mean"]) == 400.0
+    assert float(scn["final_std"]) == pytest.approx(100 * math.sqrt(2))
+    assert float(scn["average_mean"]) == pytest.approx((2 / 3) * 400)
+    assert scn["timesteps_max"] == "150000" and scn["total_timesteps"] == "150000"
+    # hand count (obs 5, act 2): SCN-16 = 5*16+16 + 16*16+16 + 16*2 (no out bias) + 5*2+2
+    assert int(scn["params"]) == 412 == count("scn-16")
+    assert int(row(rows, env_id="EnvA-v0", policy="mlp-64")["params"]) == 4674
+    assert float(scn["size_vs_mlp64_percent"]) == pytest.approx(100 * 412 / 4674)
+    # EnvB's mlp-64 has no policy.scn: counted from the spaces in EnvB's scn-16 policy file
+    assert int(row(rows, env_id="EnvB-v0", policy="mlp-64")["params"]) == 4674
+    b_scn = row(rows, env_id="EnvB-v0", policy="scn-16")
+    assert (b_scn["seeds"], b_scn["expected"], b_scn["incomplete"]) == ("2", "3", "1")
+    assert float(b_scn["final_mean"]) == 100.0  # the unfinished seed is not averaged in
+    b_mlp = row(rows, env_id="EnvB-v0", policy="mlp-64")
+    assert (b_mlp["seeds"], b_mlp["expected"], b_mlp["missing"], b_mlp["failed"]) == (
+        "2", "4", "1", "1")
+    # seed 1: 150 episodes of 100; seed 2: 50 of 100 then 100 of 140
+    assert float(b_mlp["average_mean"]) == pytest.approx((100 + (50 * 100 + 100 * 140) / 150) / 2)
+
+
+def test_scn_vs_mlp_table(report):
+    _, out, _, _ = report
+    rows = read_csv(out / "scn_vs_mlp.csv")
+    a = row(rows, env_id="EnvA-v0")
+    assert a["comparison"] == "best, scn-16 vs mlp-64"
+    assert (a["scn_policy"], a["mlp_policy"]) == ("scn-16", "mlp-64")  # mlp-64 beats mlp-16
+    assert float(a["final_improvement_percent"]) == pytest.approx(100.0)  # 400 vs 200
+    assert float(a["average_improvement_percent"]) == pytest.approx(100 * (800 / 3 - 200) / 200)
+    b = row(rows, env_id="EnvB-v0")
+    assert float(b["final_improvement_percent"]) == pytest.approx(100 * (100 - 120) / 120)
+    assert b["complete"] == "false" and a["complete"] == "true"
+
+
+def test_learning_curves(report):
+    _, out, _, _ = report
+    assert PIL.open(out / "curves_ppo.png").size[0] > 100
+    rows = read_csv(out / "curves_ppo.csv")
+    scn = [r for r in rows if (r["env_id"], r["policy"]) == ("EnvB-v0", "scn-16")]
+    assert len(scn) == 50  # bins of 3000 steps = 3 episodes
+    assert float(scn[0]["timesteps"]) == 3000.0 and float(scn[0]["mean_return"]) == 30.0
+    assert float(scn[-1]["mean_return"]) == 100.0
+    assert float(scn[-1]["std_return"]) == pytest.approx(10 * math.sqrt(2))
+    assert scn[-1]["seeds"] == "2"
+
+
+def test_robustness(report):
+    _, out, _, _ = report
+    PIL.open(out / "robustness.png").verify()
+    rows = read_csv(out / "robustness.csv")
+    r = row(rows, policy="scn-16", noise="action", noise_std=0.1)
+    assert (float(r["mean_return"]), r["seeds"]) == (390.0, "2")
+    assert float(r["degradation_percent"]) == pytest.approx(100 * (410 - 390) / 410)
+    clean = row(rows, policy="mlp-64", noise="obs", noise_std=0.0)  # noise-free point, both panels
+    assert float(clean["mean_return"]) == 210.0 and float(clean["degradation_percent"]) == 0.0
+    assert float(row(rows, policy="mlp-64", noise="obs", noise_std=0.1)["mean_return"]) == 110.0
+    assert {r["policy"] for r in rows} == {"scn-16", "mlp-64"}  # no noisy evals of the others
+
+
+def test_ablation(report):
+    _, out, _, _ = report
+    PIL.open(out / "ablation.png").verify()
+    rows = read_csv(out / "ablation.csv")
+    assert {r["env_id"] for r in rows} == {"EnvA-v0"}  # EnvB has no linear / mlp-16 runs
+    assert {r["role"]: float(r["final_mean"]) for r in rows} == {
+        "scn": 400.0, "linear": 120.0, "ablation-mlp": 60.0}
+
+
+def test_learned_structure(report):
+    _, out, _, _ = report
+    rows = read_csv(out / "learned_structure.csv")
+    lin = row(rows, test="SCN-L / Linear")
+    assert (float(lin["subject_mean"]), float(lin["reference_mean"])) == (110.0, 220.0)
+    assert float(lin["percent"]) == pytest.approx(50.0)
+    assert float(row(rows, test="SCN-N / ablation MLP")["percent"]) == pytest.approx(10.0)
+    pseudo = row(rows, test="pseudo-SCN / SCN")
+    assert pseudo["reference"] == "scn-16" and float(pseudo["percent"]) == pytest.approx(10.0)
+
+
+def test_aggregates(report):
+    _, out, _, _ = report
+    rows = read_csv(out / "aggregates.csv")
+    # normalised finals, EnvA min-max 50..500: scn 250/450, 450/450; EnvB 90..140: scn 0, 0.4
+    iqm = row(rows, metric="IQM", policy="scn-16")
+    assert float(iqm["estimate"]) == pytest.approx((0.4 + 250 / 450) / 2)
+    assert float(iqm["ci_low"]) <= float(iqm["estimate"]) <= float(iqm["ci_high"])
+    assert iqm["envs"] == "2" and iqm["runs_per_env"] == "2"
+    poi = row(rows, metric="P(improvement)", policy="scn-16 > mlp-64")
+    assert float(poi["estimate"]) == pytest.approx((1.0 + 0.25) / 2)
+    assert {r["policy"] for r in rows if r["metric"] == "IQM"} == {
+        "scn-16", "mlp-64", "best scn-*", "best mlp-*"}  # linear and mlp-16 only ran on EnvA
+
+
+def test_markdown_lists_problems_and_embeds_figures(report):
+    _, out, md, _ = report
+    assert md == out / "report.md"
+    text = md.read_text()
+    for png in ("curves_ppo.png", "robustness.png", "ablation.png"):
+        assert f"]({png})" in text
+    problems = text[text.index("## 8. Missing"):]
+    assert "EnvB-v0/ppo/mlp-64/seed-3" in problems  # missing
+    assert "EnvB-v0/ppo/scn-16/seed-3" in problems and "40,000 / 150,000" in problems
+    failed = problems[problems.index("### Failed"):]
+    assert "EnvB-v0/ppo/mlp-64/seed-4" in failed and "PPO loss became NaN" in failed
+    assert "EnvA-v0/ppo/mlp-64/seed-9" in problems and "corrupt config.json" in problems
+    assert "EnvA-v0/ppo/linear/seed-8" in problems and "corrupt episodes.csv" in problems
+    assert "evals/EnvA-v0/foreign.json" in problems
+    assert "evals/EnvA-v0/never-written.json" in problems
+    assert "| EnvB-v0 | ppo | scn-16 | 2/3 * |" in text
+    assert "150000" in text  # the budget run
+
+
+def test_unfinished_run_drops_its_torn_last_line(report):
+    root = report[0]
+    run = next(r for r in load_inventory(root).runs if r.status == "incomplete")
+    assert (run.rel, run.timesteps, run.returns.size) == (run_path("EnvB-v0", "scn-16", 3),
+                                                          40_000, 40)
+
+
+def test_runs_dir_untouched(report):
+    root, _, _, before = report
+    assert snapshot(root) == before
+
+
+def test_out_dir_inside_runs_dir_is_not_read_as_runs(tmp_path):
+    root = tmp_path / "runs"
+    write_run(root, "EnvA-v0", "scn-16", 1, [1.0] * 10)
+    write_run(root, "EnvA-v0", "mlp-64", 1, [2.0] * 10)
+    before = snapshot(root)
+    out = root / "report"
+    write_report(root, out, reps=50)
+    (out / "config.json").write_text("{}")  # would be a corrupt run if the report dir were read
+    text = write_report(root, out, reps=50).read_text()
+    assert "report" not in text[text.index("## 8."):]
+    assert snapshot(root, exclude=out) == before
+    rows = read_csv(out / "training.csv")
+    assert [r["expected"] for r in rows] == ["", ""]  # no manifest: nothing expected
+    assert not (out / "aggregates.csv").exists()  # one env only
+
+
+def test_empty_runs_dir(tmp_path):
+    (tmp_path / "runs").mkdir()
+    text = write_report(tmp_path / "runs", tmp_path / "out").read_text()
+    assert "## 1." not in text and "## 8. Missing" in text
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["report.md"]
+
+
+def test_refuses_runs_dir_as_out_dir_and_missing_runs_dir(tmp_path):
+    with pytest.raises(ScnError, match="own folder"):
+        write_report(tmp_path, tmp_path)
+    with pytest.raises(ScnError, match="does not exist"):
+        write_report(tmp_path / "nope", tmp_path / "out")
+
+
+def test_missing_matplotlib_names_the_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
+    with pytest.raises(ScnError, match=r"scn\[report\]"):
+        write_report(tmp_path, tmp_path / "out")
