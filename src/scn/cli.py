@@ -132,8 +132,9 @@ class TrainCmd:
     """Run directory; default runs/ENV/ALGO/POLICY/seed-N."""
     resume: bool = False
     """Continue the run in --out from its last checkpoint."""
-    backend: Literal["gymnasium", "envpool"] = "gymnasium"
-    """Host env backend (envpool: faster C++ envs; resumed runs restart their episodes)."""
+    backend: Literal["gymnasium", "envpool", "jax"] = "gymnasium"
+    """Env backend: gymnasium; envpool (faster C++ envs; resumed runs restart their episodes);
+    jax (JAX-native envs such as scn/Merge-v0, stepped inside the jitted PPO loop)."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
@@ -241,11 +242,329 @@ class EvalCmd:
                   f"(action noise {self.action_noise}, obs noise {self.obs_noise})")
 
 
+# -- sweeps and experiment sets (scn.experiments.sweep / sets) ---------------------------------
+def _split_list(values: tuple[str, ...] | None) -> list[str] | None:
+    """``--seeds 1,2 3`` -> ["1", "2", "3"]: values may be given comma- or space-separated."""
+    if values is None:
+        return None
+    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+
+
+def _int_list(values: tuple[str, ...] | None, flag: str) -> tuple[int, ...] | None:
+    items = _split_list(values)
+    if items is None:
+        return None
+    try:
+        return tuple(int(v) for v in items)
+    except ValueError as e:
+        raise ScnError(f"{flag} takes integers (comma- or space-separated), got "
+                       f"{' '.join(values or ())!r}") from e
+
+
+def _str_list(values: tuple[str, ...] | None) -> tuple[str, ...] | None:
+    items = _split_list(values)
+    return None if items is None else tuple(items)
+
+
+def _overrides(cfg) -> dict | None:
+    from scn.experiments.sweep import non_default_fields
+
+    return non_default_fields(cfg) or None
+
+
+def _report_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("scn.experiments.report") is not None
+
+
+def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None):
+    from scn.experiments.sweep import make_executor, run_sweep
+
+    ex = make_executor(executor, workers, ray_address)
+    print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
+          f"{out} ({executor} executor, {ex.slots} at a time)", flush=True)
+    return run_sweep(sweep, out, ex)
+
+
+@dataclass(frozen=True)
+class SweepCmd:
+    """Train a custom grid (algos x envs x policies x seeds) into one runs directory.
+
+    Finished runs are skipped, partial ones resumed, missing ones started; rerun the same command
+    after an interruption. Lists take comma- or space-separated values.
+    """
+
+    envs: tuple[str, ...]
+    """Env ids, e.g. --envs HalfCheetah-v5 Hopper-v5."""
+    policies: tuple[str, ...] = ("scn-16", "mlp-64")
+    """Policy specs."""
+    algos: tuple[str, ...] = ("ppo",)
+    """Trainers: ppo, es."""
+    seeds: tuple[str, ...] = ("1", "2", "3", "4", "5")
+    """Seeds (the paper: 1..5)."""
+    budget: int = 2_000_000
+    """Env steps per run (the paper: 2M)."""
+    out: str = "runs/sweep"
+    """Runs directory (holds sweep.json, the run directories, their logs)."""
+    name: str = "sweep"
+    """Experiment name recorded in sweep.json."""
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster)."""
+    workers: int | None = None
+    """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
+    ray_address: str | None = None
+    """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    checkpoint_every: int = 10
+    """Checkpoint every N iterations / generations."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters of every PPO run."""
+    es: ESConfig = field(default_factory=ESConfig)
+    """ES hyperparameters of every ES run."""
+
+    def run(self) -> None:
+        from scn.experiments.sets import check_envs, check_grid_options, grid
+        from scn.experiments.sweep import ALGOS, Sweep
+
+        seeds = _int_list(self.seeds, "--seeds") or ()
+        envs, algos = _str_list(self.envs) or (), _str_list(self.algos) or ()
+        check_grid_options(self.budget, seeds, envs, algos, ALGOS, self.name)
+        cells = grid(algos, envs, _str_list(self.policies) or (), seeds, self.budget,
+                     _overrides(self.ppo), _overrides(self.es), self.checkpoint_every)
+        sweep = Sweep(self.name, cells, (), "custom grid (scn sweep)")
+        check_envs(sweep)
+        _run_sweep(sweep, self.out, self.executor, self.workers,
+                   self.ray_address).raise_for_failures()
+
+
+@dataclass(frozen=True)
+class ExperimentListCmd:
+    """List the paper's experiment sets: name, what it reproduces, default grid."""
+
+    def run(self) -> None:
+        from scn.experiments.sets import EXPERIMENTS, grid_size
+
+        width = max(len(n) for n in EXPERIMENTS)
+        for name, s in EXPERIMENTS.items():
+            presets = f"; presets: {', '.join(s.presets)}" if s.presets else ""
+            print(f"{name:<{width}}  {s.reproduces}; default: {grid_size(s.sweep())}{presets}")
+
+
+@dataclass(frozen=True)
+class ExperimentRunCmd:
+    """Run one of the paper's experiment sets (scn experiment list), then write its report.
+
+    Defaults are the paper's (2M steps, seeds 1..5); flags narrow or widen the grid. Rerunning
+    the same command skips finished runs and resumes interrupted ones.
+    """
+
+    name: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="NAME")]
+    """Experiment set, e.g. scn-vs-mlp."""
+    preset: str | None = None
+    """Named option preset, e.g. quick for scn-vs-mlp (explicit flags override it)."""
+    budget: int | None = None
+    """Env steps per run (default: the set's, 2M for most)."""
+    seeds: tuple[str, ...] | None = None
+    """Seeds, e.g. --seeds 1,2,3 (default 1..5)."""
+    envs: tuple[str, ...] | None = None
+    """Env ids, e.g. --envs HalfCheetah-v5,Hopper-v5 (default: the set's)."""
+    algos: tuple[str, ...] | None = None
+    """Trainers to keep, e.g. --algos ppo (default: the set's)."""
+    sizes: tuple[str, ...] | None = None
+    """scn-vs-mlp: hidden sizes to sweep, e.g. --sizes 64,32,16,8,4 (Table 1)."""
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster)."""
+    workers: int | None = None
+    """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
+    ray_address: str | None = None
+    """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    out: str | None = None
+    """Runs directory (default runs/NAME)."""
+    report: bool = True
+    """Write the report to OUT/report/ at the end."""
+    checkpoint_every: int = 10
+    """Checkpoint every N iterations / generations."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO settings that differ from the set's (e.g. --ppo.num-steps 1024)."""
+    es: ESConfig = field(default_factory=ESConfig)
+    """ES settings that differ from the set's."""
+
+    def run(self) -> None:
+        from scn.experiments.sets import check_envs, get_set
+
+        experiment = get_set(self.name)
+        sweep = experiment.sweep(
+            self.preset, budget=self.budget, seeds=_int_list(self.seeds, "--seeds"),
+            envs=_str_list(self.envs), algos=_str_list(self.algos),
+            sizes=_int_list(self.sizes, "--sizes"), ppo=_overrides(self.ppo),
+            es=_overrides(self.es),
+            checkpoint_every=None if self.checkpoint_every == 10 else self.checkpoint_every)
+        check_envs(sweep, experiment.needs)
+        out = self.out or f"runs/{self.name}"
+        result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address)
+        if self.report:  # of whatever finished, also when some runs failed
+            if _report_available():
+                from scn.experiments.report import write_report
+
+                try:
+                    print(f"report: {write_report(Path(out), Path(out) / 'report')}")
+                except ScnError as e:  # e.g. a missing extra: the runs are still all there
+                    print(f"scn: warning: report not written: {e} (scn report {out} writes it "
+                          "later)", file=sys.stderr)
+            else:
+                print("report: skipped (scn.experiments.report is not in this version)")
+        result.raise_for_failures()
+
+
+@dataclass(frozen=True)
+class ExperimentCmd:
+    """The paper's experiment sets: list them, or run one."""
+
+    cmd: tyro.conf.OmitSubcommandPrefixes[
+        Annotated[ExperimentListCmd, tyro.conf.subcommand("list")]
+        | Annotated[ExperimentRunCmd, tyro.conf.subcommand("run")]
+    ]
+
+    def run(self) -> None:
+        self.cmd.run()
+
+
+@dataclass(frozen=True)
+class ReportCmd:
+    """Write the paper's tables and figures for a runs directory (report.md, CSV, PNG)."""
+
+    runs_dir: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUNS_DIR")]
+    """A runs directory, e.g. runs/scn-vs-mlp."""
+    out: str | None = None
+    """Output directory (default RUNS_DIR/report)."""
+
+    def run(self) -> None:
+        if not _report_available():
+            raise ScnError("scn report needs scn.experiments.report, which this version of scn "
+                           "does not have")
+        from scn.experiments.report import write_report
+
+        out = Path(self.out) if self.out is not None else Path(self.runs_dir) / "report"
+        print(f"report: {write_report(Path(self.runs_dir), out)}")
+
+
+@dataclass(frozen=True)
+class BenchEnvCmd:
+    """Raw simulation steps/s of an env id with random actions (no policy, no learning).
+
+    JAX-native ids run num-envs batched envs in one jitted lax.scan (after a warm-up call);
+    other ids step num-envs Gymnasium envs in a loop, or one envpool instance.
+    """
+
+    env: str
+    """Env id, e.g. scn/Merge-v0 or HalfCheetah-v5."""
+    num_envs: int = 1
+    """Envs stepped together."""
+    steps: int = 1000
+    """Steps per env to time."""
+    backend: Literal["auto", "gymnasium", "envpool", "jax"] = "auto"
+    """auto: jax for JAX-native ids, gymnasium otherwise."""
+    seed: int = 0
+    """Seed of the resets and the random actions."""
+    json: bool = False
+    """Print JSON."""
+
+    def run(self) -> None:
+        from scn.envs.bench import bench_env
+
+        r = bench_env(self.env, self.num_envs, self.steps, self.backend, self.seed)
+        out = {"env_id": r.env_id, "backend": r.backend, "num_envs": r.num_envs,
+               "steps": r.steps, "seconds": r.seconds, "steps_per_second": r.steps_per_second}
+        if self.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print(f"{r.env_id} ({r.backend}, {r.num_envs} envs): {r.steps_per_second:,.0f} "
+                  f"env steps/s ({r.steps:,} steps in {r.seconds:.2f} s)")
+
+
+@dataclass(frozen=True)
+class BenchPolicyCmd:
+    """Microseconds per policy call from a host loop: the numpy inference path vs a jitted call."""
+
+    policy: str = "scn-16"
+    """Policy spec."""
+    obs_dim: int = 17
+    """Observation size (17: HalfCheetah-v5)."""
+    act_dim: int = 6
+    """Action size."""
+    batch: int = 1
+    """Observations per call."""
+    algo: Literal["ppo", "es"] = "ppo"
+    """Trainer family (decides the default depth)."""
+    repeats: int = 2000
+    """Calls timed."""
+
+    def run(self) -> None:
+        from scn.envs.bench import bench_policy
+
+        r = bench_policy(self.policy, self.obs_dim, self.act_dim, self.batch, self.algo,
+                         self.repeats)
+        print(f"{r['policy']} batch {r['batch']}: numpy {r['numpy_us']:.1f} us/call, jitted JAX "
+              f"{r['jax_us']:.1f} us/call")
+
+
+@dataclass(frozen=True)
+class BenchCmd:
+    """Speed measurements: raw env steps/s, policy call cost."""
+
+    cmd: tyro.conf.OmitSubcommandPrefixes[
+        Annotated[BenchEnvCmd, tyro.conf.subcommand("env")]
+        | Annotated[BenchPolicyCmd, tyro.conf.subcommand("policy")]
+    ]
+
+    def run(self) -> None:
+        self.cmd.run()
+
+
+@dataclass(frozen=True)
+class RenderCmd:
+    """Play a trained policy (or random actions) in a driving env and write a GIF or a PNG strip.
+
+    scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
+    scn/Merge-v0 --random --out FILE.png shows an untrained episode.
+    """
+
+    run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
+    """A finished run directory of a driving env."""
+    out: str = "episode.gif"
+    """Output file: .gif (animation, 10 frames/s) or .png (a strip of frames)."""
+    env: str | None = None
+    """Env id, with --random (default: the run's env)."""
+    random: bool = False
+    """Random actions instead of a trained policy."""
+    seed: int = 0
+    """Seed of the episode."""
+    max_steps: int | None = None
+    """Stop after this many steps (default: the episode's end)."""
+
+    def run(self) -> None:
+        from scn.envs.driving.play import render_episode
+
+        if (self.run_dir is None) == (not self.random):
+            raise ScnError("give RUN_DIR, or --env ENV_ID --random (not both)")
+        if self.seed < 0:
+            raise ScnError("--seed must be non-negative")
+        info = render_episode(self.out, run_dir=self.run_dir, env_id=self.env, seed=self.seed,
+                              max_steps=self.max_steps)
+        print(f"{self.out}: {info['steps']} steps, return {info['return']:.1f} "
+              f"({info['outcome']})")
+
+
 Command = (
     Annotated[TrainCmd, tyro.conf.subcommand("train")]
     | Annotated[EvalCmd, tyro.conf.subcommand("eval")]
     | Annotated[ParamsCmd, tyro.conf.subcommand("params")]
     | Annotated[DemoCmd, tyro.conf.subcommand("demo")]
+    | Annotated[SweepCmd, tyro.conf.subcommand("sweep")]
+    | Annotated[ExperimentCmd, tyro.conf.subcommand("experiment")]
+    | Annotated[ReportCmd, tyro.conf.subcommand("report")]
+    | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
+    | Annotated[RenderCmd, tyro.conf.subcommand("render")]
 )
 
 

@@ -1,0 +1,368 @@
+"""The paper's experiment sets as typed Python: each a function of its options returning a Sweep.
+
+The paper (Section 5) runs seven sets; here they are ``scn-vs-mlp`` (sets 1 and 5),
+``robustness`` (2), ``ablation`` (3), ``learned-structure`` (4), ``driving`` (6), ``atari`` (7)
+and ``locomotor`` (the Locomotor Net case study, Section 6). Defaults are the paper's: 2M env
+steps per run and seeds 1..5 (Atari: 10M steps, seeds 0..2), trainer settings of DESIGN section 4.
+
+Cells are ordered seed-major (every policy and env of seed 1 first), so a sweep stopped early
+already holds complete comparisons for its first seeds.
+
+``EXPERIMENTS`` maps each name to an ``ExperimentSet``; ``ExperimentSet.sweep(**options)`` builds
+the grid, rejecting options the set does not take. Nothing here touches an env: call
+``check_envs`` before running a sweep.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from scn.errors import ScnError
+from scn.experiments.sweep import (
+    ALGOS,
+    Cell,
+    Evaluation,
+    Sweep,
+    non_default_fields,
+    with_overrides,
+)
+from scn.trainers.es import ESConfig
+from scn.trainers.ppo import PPOConfig
+
+PAPER_BUDGET = 2_000_000
+PAPER_SEEDS: tuple[int, ...] = (1, 2, 3, 4, 5)
+# Table 1's six MuJoCo tasks, as Gymnasium v5 ids
+MUJOCO_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
+                                "Humanoid-v5", "Swimmer-v5")
+# the legged ones, for the Locomotor Net case study (Figure 10)
+LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
+                                    "Humanoid-v5")
+DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
+# the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
+ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
+                               "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")
+ATARI_BUDGET = 10_000_000
+ATARI_SEEDS: tuple[int, ...] = (0, 1, 2)
+PAPER_SIZES: tuple[int, ...] = (64, 32, 16, 8, 4)
+# Test-time noise stds (the paper does not list its levels); std 0 is the noise-free point.
+NOISE_LEVELS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.5, 1.0)
+EVAL_EPISODES = 10
+
+# Baselines ppo2's Atari settings (DESIGN section 4); no VecNormalize on Atari
+ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
+                      learning_rate=2.5e-4, clip_coef=0.1, ent_coef=0.01, norm_obs=False,
+                      norm_reward=False)
+
+Overrides = PPOConfig | ESConfig | Mapping[str, Any] | None
+
+
+# -- shared grid building ----------------------------------------------------------------------
+def _config(base: PPOConfig | ESConfig, overrides: Overrides):
+    """``base`` with the caller's overrides: a mapping, or a config whose non-default fields win."""
+    if overrides is None:
+        return base
+    if not isinstance(overrides, Mapping):
+        overrides = non_default_fields(overrides)
+    return with_overrides(base, overrides)
+
+
+def check_grid_options(budget: int, seeds: Sequence[int], envs: Sequence[str],
+                   algos: Sequence[str], allowed_algos: Sequence[str], experiment: str) -> None:
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise ScnError(f"--budget must be a positive number of env steps, got {budget!r}")
+    if not seeds:
+        raise ScnError("empty grid: --seeds lists no seeds")
+    bad = [s for s in seeds if not isinstance(s, int) or s < 0]
+    if bad:
+        raise ScnError(f"seeds must be non-negative integers, got {', '.join(map(str, bad))}")
+    if not envs:
+        raise ScnError("empty grid: --envs lists no envs")
+    if not algos:
+        raise ScnError("empty grid: --algos lists no algorithms")
+    wrong = [a for a in algos if a not in allowed_algos]
+    if wrong:
+        raise ScnError(f"experiment {experiment!r} trains with {', '.join(allowed_algos)} only, "
+                       f"got --algos {', '.join(wrong)}")
+
+
+def grid(algos: Sequence[str], envs: Sequence[str], policies: Sequence[str],
+         seeds: Sequence[int], budget: int, ppo: Overrides = None, es: Overrides = None,
+         checkpoint_every: int = 10, ppo_base: PPOConfig | None = None,
+         es_base: ESConfig | None = None, ppo_backend: str = "gymnasium") -> tuple[Cell, ...]:
+    """Every (seed, env, algo, policy) cell, seed-major, duplicates dropped.
+
+    ``ppo`` / ``es``: the caller's overrides on ``ppo_base`` / ``es_base`` (default configs).
+    """
+    if not policies:
+        raise ScnError("empty grid: --policies lists no policies")
+    configs = {"ppo": _config(ppo_base or PPOConfig(), ppo),
+               "es": _config(es_base or ESConfig(), es)}
+    backends = {"ppo": ppo_backend, "es": "gymnasium"}
+    cells = []
+    for seed in seeds:
+        for env in envs:
+            for algo in algos:
+                for policy in policies:
+                    cells.append(Cell(algo, env, policy, seed, budget, configs[algo],
+                                      checkpoint_every, backends[algo]))
+    return tuple(dict.fromkeys(cells))
+
+
+def _unique(items: Sequence[str]) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(items))
+
+
+# -- the sets ----------------------------------------------------------------------------------
+def scn_vs_mlp(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+               envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo", "es"),
+               sizes: Sequence[int] = (), ppo: Overrides = None, es: Overrides = None,
+               checkpoint_every: int = 10) -> Sweep:
+    """SCN-16 vs MLP-64 with ES and PPO on MuJoCo (paper sets 1 and 5).
+
+    Reproduces Figures 4 (ES) and 5 (PPO), the learning curves of SCN-16 and MLP-64, and the
+    average-episodic-reward improvements of Section 5.1. ``sizes`` (the paper's 64, 32, 16, 8, 4)
+    adds ``scn-N`` and ``mlp-N`` for each size, for Table 1: the best SCN against the best MLP
+    per env (the paper's size sweep is PPO's, two hidden layers; under ES a bare ``scn-N`` has
+    the paper's one hidden layer).
+
+    Preset ``quick`` (the README's main job, about 9-10 minutes with 2 workers on a 2-core
+    laptop): PPO only, SCN-16 vs MLP-64 on HalfCheetah-v5 and Hopper-v5, seeds 1 and 2, 250k
+    steps per run: 8 runs, 2M env steps. Budgeted from our measured PPO rate (~3.8k steps/s on
+    one free core, ~10 s of start-up and JIT compile per run) and the 2-vCPU machine giving two
+    processes about 1.2 cores between them: 4 rounds of 2 parallel runs at ~125 s each.
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "scn-vs-mlp")
+    bad = [n for n in sizes if not isinstance(n, int) or n < 1]
+    if bad:
+        raise ScnError(f"--sizes must be positive integers, got {', '.join(map(str, bad))}")
+    policies = _unique(["scn-16", "mlp-64"] + [f"{kind}-{n}" for kind in ("scn", "mlp")
+                                               for n in sizes])
+    cells = grid(algos, envs, policies, seeds, budget, ppo, es, checkpoint_every)
+    return Sweep("scn-vs-mlp", cells, (), "SCN-16 vs MLP-64 (paper sets 1 and 5)")
+
+
+def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+               envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo",),
+               noise_levels: Sequence[float] = NOISE_LEVELS, episodes: int = EVAL_EPISODES,
+               ppo: Overrides = None, es: Overrides = None,
+               checkpoint_every: int = 10) -> Sweep:
+    """Test-time action and observation noise, SCN-16 vs MLP-64 (paper set 2, Figure 6).
+
+    Trains SCN-16 and MLP-64 (PPO by default) and plays each trained policy deterministically for
+    ``episodes`` episodes (the paper's 10) at each noise std: Gaussian noise added to the actions,
+    or to the raw observations, at test time only. The std-0 level is one noise-free evaluation
+    (``noise="none"``), the shared first point of both curves. The paper does not list its
+    levels; ours are 0, 0.1, 0.2, 0.5 and 1.0.
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "robustness")
+    levels = tuple(float(x) for x in noise_levels)
+    if not levels or any(x < 0 for x in levels):
+        raise ScnError("--noise-levels must list non-negative stds")
+    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every)
+    evals = []
+    for cell in cells:
+        for std in levels:
+            kinds = ("none",) if std == 0 else ("action", "obs")
+            evals += [Evaluation("run", (cell,), "full", kind, std, episodes) for kind in kinds]
+    return Sweep("robustness", cells, tuple(evals),
+                 "test-time action/observation noise, SCN-16 vs MLP-64 (paper set 2)")
+
+
+def ablation(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+             envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo",),
+             ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+    """SCN-16 vs its parts trained alone: Linear and the ablation MLP (paper set 3, Figure 7).
+
+    The ablation MLP is the size of SCN-16's nonlinear module: ``mlp-16``, two hidden layers of 16
+    under PPO (Figure 7 is PPO's). Under ES ``mlp-16`` is also 16x16 while SCN-16's nonlinear
+    module has one hidden layer of 16 (the spec grammar has no one-layer MLP of a bare width).
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "ablation")
+    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, ppo, es,
+                 checkpoint_every)
+    return Sweep("ablation", cells, (), "SCN-16 vs Linear vs MLP-16 (paper set 3)")
+
+
+def learned_structure(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+                      envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo", "es"),
+                      episodes: int = EVAL_EPISODES, ppo: Overrides = None, es: Overrides = None,
+                      checkpoint_every: int = 10) -> Sweep:
+    """Are SCN's two streams functional controllers on their own? (paper set 4, Section 5.4).
+
+    Trains SCN-16, Linear and the ablation MLP-16 (ES and PPO, as the paper's percentages are),
+    then evaluates without noise: SCN-L (the SCN-16 run, linear stream alone) against the Linear
+    run; SCN-N (the nonlinear stream alone) against the MLP-16 run; and pseudo-SCN (the trained
+    Linear and MLP-16 policies summed) against the full SCN-16. Under ES, ``mlp-16`` is 16x16 and
+    SCN-16's nonlinear stream is one layer of 16 (see ``ablation``).
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "learned-structure")
+    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, ppo, es,
+                 checkpoint_every)
+    by_key = {(c.algo, c.env_id, c.seed, c.policy): c for c in cells}
+    evals = []
+    for c in cells:
+        if c.policy != "scn-16":
+            continue
+        lin = by_key[(c.algo, c.env_id, c.seed, "linear")]
+        mlp = by_key[(c.algo, c.env_id, c.seed, "mlp-16")]
+        evals += [Evaluation("run", (c,), module, episodes=episodes)
+                  for module in ("full", "linear", "nonlinear")]
+        evals += [Evaluation("run", (lin,), episodes=episodes),
+                  Evaluation("run", (mlp,), episodes=episodes),
+                  Evaluation("pseudo", (lin, mlp), episodes=episodes)]
+    return Sweep("learned-structure", cells, tuple(evals),
+                 "SCN-L / SCN-N / pseudo-SCN against separately trained policies (paper set 4)")
+
+
+def locomotor(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+              envs: Sequence[str] = LOCOMOTION_ENVS, algos: Sequence[str] = ("es",),
+              ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+    """Locomotor Net (``loco-16``: 16 sinusoids + linear) vs SCN-16 vs MLP-64 with ES.
+
+    Reproduces Figure 10, the Section 6 case study, on the legged MuJoCo tasks.
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "locomotor")
+    cells = grid(algos, envs, ("loco-16", "scn-16", "mlp-64"), seeds, budget, ppo, es,
+                 checkpoint_every)
+    return Sweep("locomotor", cells, (), "Locomotor Net vs SCN-16 vs MLP-64 with ES (Section 6)")
+
+
+def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
+            envs: Sequence[str] = DRIVING_ENVS, algos: Sequence[str] = ("es", "ppo"),
+            ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+    """SCN-16 vs MLP-64 on the urban driving scenarios with ES and PPO (paper set 6, Table 2).
+
+    Needs our JAX-native driving envs (``scn/UnprotectedLeftTurn-v0``, ``scn/Merge-v0``), which
+    train inside XLA: PPO with ``--backend jax``, ES with ``--es.evaluator jax``.
+    """
+    check_grid_options(budget, seeds, envs, algos, ALGOS, "driving")
+    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every,
+                 es_base=ESConfig(evaluator="jax"), ppo_backend="jax")
+    return Sweep("driving", cells, (), "SCN-16 vs MLP-64 on urban driving (paper set 6)")
+
+
+def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
+          envs: Sequence[str] = ATARI_ENVS, algos: Sequence[str] = ("ppo",),
+          ppo: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+    """SCN-8 vs MLP-512 (and the ablation MLP-8) on Nature-CNN features, PPO (paper set 7).
+
+    Reproduces Table 3 (games won by SCN-8 vs MLP-512) and Figure 9 (SCN-8, MLP-512, MLP-8) on
+    six games, with the paper's Atari protocol: 10M steps (40M frames), seeds 0, 1, 2, and
+    Baselines ppo2's Atari settings (8 envs x 128 steps, 4 minibatches, 4 epochs, lr 2.5e-4,
+    clip 0.1, entropy 0.01). Needs the ``atari`` extra (ale-py).
+    """
+    check_grid_options(budget, seeds, envs, algos, ("ppo",), "atari")
+    cells = grid(algos, envs, ("cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"), seeds, budget, ppo,
+                 None, checkpoint_every, ppo_base=ATARI_PPO)
+    return Sweep("atari", cells, (), "SCN-8 vs MLP-512 on Atari with PPO (paper set 7)")
+
+
+# -- the registry ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ExperimentSet:
+    """A named experiment set: its builder, what it reproduces, named option presets."""
+
+    name: str
+    build: Callable[..., Sweep]
+    reproduces: str
+    needs: str = ""
+    """What the set's envs need beyond the base install, for the message when they are missing."""
+    presets: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def options(self) -> tuple[str, ...]:
+        return tuple(inspect.signature(self.build).parameters)
+
+    def sweep(self, preset: str | None = None, **options: Any) -> Sweep:
+        """The grid for ``options`` (None values: the set's or the preset's default)."""
+        unknown = [k for k, v in options.items() if v is not None and k not in self.options]
+        if unknown:
+            flags = ", ".join("--" + k.replace("_", "-") for k in unknown)
+            raise ScnError(f"experiment {self.name!r} takes no {flags}")
+        kwargs: dict[str, Any] = {}
+        if preset is not None:
+            if preset not in self.presets:
+                known = ", ".join(self.presets) or "none"
+                raise ScnError(f"experiment {self.name!r} has no preset {preset!r}: "
+                               f"presets: {known}")
+            kwargs.update(self.presets[preset])
+        kwargs.update({k: v for k, v in options.items() if v is not None})
+        return self.build(**kwargs)
+
+
+QUICK = MappingProxyType({"algos": ("ppo",), "envs": ("HalfCheetah-v5", "Hopper-v5"),
+                          "seeds": (1, 2), "budget": 250_000})
+
+EXPERIMENTS: Mapping[str, ExperimentSet] = MappingProxyType({s.name: s for s in (
+    ExperimentSet("scn-vs-mlp", scn_vs_mlp,
+                  "sets 1+5: SCN-16 vs MLP-64, ES and PPO, MuJoCo (Figs. 4-5; --sizes: Table 1)",
+                  presets=MappingProxyType({"quick": QUICK})),
+    ExperimentSet("robustness", robustness,
+                  "set 2: action/observation noise at test time, SCN-16 vs MLP-64 (Fig. 6)"),
+    ExperimentSet("ablation", ablation,
+                  "set 3: SCN-16 vs Linear vs MLP-16 trained alone, PPO (Fig. 7)"),
+    ExperimentSet("learned-structure", learned_structure,
+                  "set 4: SCN-L, SCN-N and pseudo-SCN vs separately trained policies (Sec. 5.4)"),
+    ExperimentSet("locomotor", locomotor,
+                  "Sec. 6: Locomotor Net vs SCN-16 vs MLP-64 with ES (Fig. 10)"),
+    ExperimentSet("driving", driving,
+                  "set 6: SCN-16 vs MLP-64 on urban driving, ES and PPO (Table 2)",
+                  needs="scn's urban driving envs (scn/UnprotectedLeftTurn-v0, scn/Merge-v0), "
+                        "which this version of scn does not provide yet"),
+    ExperimentSet("atari", atari,
+                  "set 7: SCN-8 vs MLP-512 (+ MLP-8) on Atari with PPO (Table 3, Fig. 9)",
+                  needs="the Atari extra: pip install 'scn[atari]'"),
+)})
+
+
+def get_set(name: str) -> ExperimentSet:
+    """The set called ``name``; an unknown name is a ScnError listing the known ones."""
+    if name not in EXPERIMENTS:
+        import difflib
+
+        close = difflib.get_close_matches(name, list(EXPERIMENTS), n=1)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise ScnError(f"unknown experiment {name!r}{hint}: known: {', '.join(EXPERIMENTS)}")
+    return EXPERIMENTS[name]
+
+
+def grid_size(sweep: Sweep) -> str:
+    """``N runs (A algos x E envs x P policies x S seeds), M evaluations``."""
+    dims = [len({getattr(c, k) for c in sweep.cells})
+            for k in ("algo", "env_id", "policy", "seed")]
+    names = (("algo", "algos"), ("env", "envs"), ("policy", "policies"), ("seed", "seeds"))
+    text = f"{len(sweep.cells)} runs (" + " x ".join(
+        f"{n} {one if n == 1 else many}" for n, (one, many) in zip(dims, names, strict=True)) + ")"
+    if sweep.evaluations:
+        text += f", {len(sweep.evaluations)} evaluations"
+    return text
+
+
+def check_envs(sweep: Sweep, needs: str = "") -> None:
+    """Make each env of the sweep once; a ScnError says which are unavailable and what they need.
+
+    Anything making an env raises (an unknown id, a missing extra, an env whose code is missing)
+    counts as unavailable.
+    """
+    from scn.envs import check_env_id, make_env
+
+    problems: dict[str, str] = {}
+    for env_id in dict.fromkeys(c.env_id for c in sweep.cells):
+        try:
+            check_env_id(env_id)
+            make_env(env_id).close()
+        except ScnError as e:
+            problems[env_id] = str(e)
+        except Exception as e:
+            problems[env_id] = f"{env_id} cannot be made ({type(e).__name__}: {e})"
+    if problems:
+        n_envs = len({c.env_id for c in sweep.cells})
+        first = next(iter(problems.values()))
+        more = "" if len(problems) == 1 else \
+            f" ({len(problems)} of {n_envs} envs unavailable: {', '.join(problems)})"
+        hint = f". It needs {needs}" if needs else ""
+        raise ScnError(f"experiment {sweep.name!r} cannot run here: {first}{more}{hint}")

@@ -1,0 +1,298 @@
+"""Experiment sets: their grids (cells and evaluations), bad input, and the sweep manifest."""
+
+import dataclasses
+import json
+from collections import Counter
+
+import pytest
+import tyro
+
+from scn.cli import TrainCmd, main
+from scn.errors import ScnError
+from scn.experiments import sets
+from scn.experiments.sweep import (
+    Cell,
+    Evaluation,
+    Sweep,
+    load_manifest,
+    write_manifest,
+)
+from scn.policies import parse_spec
+from scn.trainers.es import ESConfig
+from scn.trainers.ppo import PPOConfig
+
+
+def dims(sweep):
+    return {k: sorted({getattr(c, k) for c in sweep.cells}, key=str)
+            for k in ("algo", "env_id", "policy", "seed", "total_timesteps")}
+
+
+# -- grids -------------------------------------------------------------------------------------
+def test_scn_vs_mlp_defaults_are_the_papers():
+    sw = sets.scn_vs_mlp()
+    assert len(sw.cells) == 2 * 6 * 2 * 5 and sw.evaluations == ()
+    d = dims(sw)
+    assert d["algo"] == ["es", "ppo"] and d["policy"] == ["mlp-64", "scn-16"]
+    assert d["seed"] == [1, 2, 3, 4, 5] and d["total_timesteps"] == [2_000_000]
+    assert set(d["env_id"]) == {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
+                                "Humanoid-v5", "Swimmer-v5"}
+    # seed-major: every cell of seed 1 comes before any of seed 2
+    assert [c.seed for c in sw.cells[:24]] == [1] * 24
+    assert all(isinstance(c.config, PPOConfig if c.algo == "ppo" else ESConfig)
+               for c in sw.cells)
+
+
+def test_scn_vs_mlp_sizes_and_algos():
+    sw = sets.scn_vs_mlp(sizes=(64, 32, 16, 8, 4), algos=("ppo",), envs=("Hopper-v5",),
+                         seeds=(1,))
+    assert [c.policy for c in sw.cells] == ["scn-16", "mlp-64", "scn-64", "scn-32", "scn-8",
+                                            "scn-4", "mlp-32", "mlp-16", "mlp-8", "mlp-4"]
+    assert {c.algo for c in sw.cells} == {"ppo"}
+    # PPO: the paper's size sweep keeps two hidden layers
+    assert parse_spec("scn-8", "ppo").hidden == (8, 8)
+
+
+def test_quick_preset_and_overrides():
+    s = sets.get_set("scn-vs-mlp")
+    sw = s.sweep("quick")
+    assert len(sw.cells) == 8
+    assert dims(sw)["env_id"] == ["HalfCheetah-v5", "Hopper-v5"]
+    assert dims(sw)["algo"] == ["ppo"] and dims(sw)["seed"] == [1, 2]
+    assert dims(sw)["total_timesteps"] == [250_000]
+    # explicit options win over the preset; None means "not given"
+    sw = s.sweep("quick", seeds=(3,), budget=None)
+    assert dims(sw)["seed"] == [3] and dims(sw)["total_timesteps"] == [250_000]
+
+
+def test_robustness_evaluations():
+    sw = sets.robustness(envs=("Hopper-v5",), seeds=(1, 2))
+    assert len(sw.cells) == 4 and {c.algo for c in sw.cells} == {"ppo"}
+    assert {c.policy for c in sw.cells} == {"scn-16", "mlp-64"}
+    # per run: one noise-free evaluation, then action and obs noise at each positive std
+    assert len(sw.evaluations) == 4 * (1 + 2 * 4)
+    kinds = Counter((e.noise, e.noise_std) for e in sw.evaluations)
+    assert kinds[("none", 0.0)] == 4 and kinds[("action", 0.5)] == 4 and kinds[("obs", 1.0)] == 4
+    assert all(e.episodes == 10 and e.module == "full" and e.kind == "run"
+               for e in sw.evaluations)
+    outputs = {e.output for e in sw.evaluations}
+    assert "evals/Hopper-v5/ppo/scn-16/seed-2/full_obs_0.1.json" in outputs
+    assert "evals/Hopper-v5/ppo/mlp-64/seed-1/full_none_0.json" in outputs
+    assert len(outputs) == len(sw.evaluations)
+
+
+def test_ablation_mlp_is_the_size_of_scns_nonlinear_module():
+    sw = sets.ablation(envs=("Hopper-v5",), seeds=(1,))
+    assert [c.policy for c in sw.cells] == ["scn-16", "linear", "mlp-16"]
+    assert parse_spec("mlp-16", "ppo").hidden == parse_spec("scn-16", "ppo").hidden == (16, 16)
+
+
+def test_learned_structure_evaluations():
+    sw = sets.learned_structure(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",))
+    assert [c.policy for c in sw.cells] == ["scn-16", "linear", "mlp-16"]
+    got = {(e.kind, e.label, e.module, e.noise) for e in sw.evaluations}
+    assert got == {("run", "scn-16", "full", "none"), ("run", "scn-16", "linear", "none"),
+                   ("run", "scn-16", "nonlinear", "none"), ("run", "linear", "full", "none"),
+                   ("run", "mlp-16", "full", "none"), ("pseudo", "pseudo-scn-16", "full", "none")}
+    (pseudo,) = [e for e in sw.evaluations if e.kind == "pseudo"]
+    assert [c.policy for c in pseudo.sources] == ["linear", "mlp-16"]
+    assert pseudo.output == "evals/Hopper-v5/ppo/pseudo-scn-16/seed-1/full_none_0.json"
+    scn_l = next(e for e in sw.evaluations if e.module == "linear")
+    assert scn_l.output == "evals/Hopper-v5/ppo/scn-16/seed-1/linear_none_0.json"
+    assert len(sets.learned_structure().evaluations) == 2 * 6 * 5 * 6
+
+
+def test_locomotor_driving_atari_grids():
+    loco = sets.locomotor(seeds=(1,))
+    assert {c.algo for c in loco.cells} == {"es"}
+    assert [c.policy for c in loco.cells[:3]] == ["loco-16", "scn-16", "mlp-64"]
+    drive = sets.driving(seeds=(1,))
+    assert dims(drive)["env_id"] == ["scn/Merge-v0", "scn/UnprotectedLeftTurn-v0"]
+    assert {c.backend for c in drive.cells if c.algo == "ppo"} == {"jax"}
+    assert {c.config.evaluator for c in drive.cells if c.algo == "es"} == {"jax"}
+    assert drive.cells[0].run_dir == "scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1"
+    atari = sets.atari(ppo={"num_envs": 4})
+    assert dims(atari)["seed"] == [0, 1, 2] and dims(atari)["total_timesteps"] == [10_000_000]
+    assert {c.policy for c in atari.cells} == {"cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"}
+    cfg = atari.cells[0].config
+    assert (cfg.num_envs, cfg.num_steps, cfg.learning_rate, cfg.ent_coef) == (4, 128, 2.5e-4,
+                                                                              0.01)
+
+
+def test_config_overrides_as_dataclass_or_mapping():
+    sw = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), ppo=PPOConfig(num_steps=64),
+                         es={"population": 4})
+    by_algo = {c.algo: c.config for c in sw.cells}
+    assert by_algo["ppo"] == PPOConfig(num_steps=64) and by_algo["es"] == ESConfig(population=4)
+
+
+def test_registry_lists_every_set():
+    assert list(sets.EXPERIMENTS) == ["scn-vs-mlp", "robustness", "ablation", "learned-structure",
+                                      "locomotor", "driving", "atari"]
+    for s in sets.EXPERIMENTS.values():
+        assert s.build.__doc__ and s.reproduces
+        assert s.sweep().cells  # the defaults build
+
+
+# -- bad input ---------------------------------------------------------------------------------
+@pytest.mark.parametrize(("kwargs", "fragment"), [
+    ({"budget": 0}, "--budget must be a positive"),
+    ({"budget": -5}, "--budget must be a positive"),
+    ({"seeds": ()}, "empty grid: --seeds"),
+    ({"seeds": (1, -2)}, "non-negative"),
+    ({"envs": ()}, "empty grid: --envs"),
+    ({"algos": ()}, "empty grid: --algos"),
+    ({"algos": ("acktr",)}, "trains with ppo, es only"),
+    ({"sizes": (0,)}, "--sizes must be positive"),
+    ({"ppo": {"num_stepz": 3}}, "has no field(s) num_stepz"),
+    ({"ppo": {"num_minibatches": 7}}, "must divide"),
+])
+def test_bad_options(kwargs, fragment):
+    with pytest.raises(ScnError) as err:
+        sets.scn_vs_mlp(**kwargs)
+    assert fragment in str(err.value)
+
+
+def test_unknown_set_option_and_preset():
+    with pytest.raises(ScnError, match=r"unknown experiment 'scn-vs-mpl' .*did you mean "
+                                       r"scn-vs-mlp.*known: scn-vs-mlp, robustness"):
+        sets.get_set("scn-vs-mpl")
+    with pytest.raises(ScnError, match="'robustness' takes no --sizes"):
+        sets.get_set("robustness").sweep(sizes=(4,))
+    with pytest.raises(ScnError, match="has no preset 'slow': presets: quick"):
+        sets.get_set("scn-vs-mlp").sweep("slow")
+    with pytest.raises(ScnError, match="ppo only"):
+        sets.atari(algos=("es",))
+
+
+def test_bad_cells_and_evaluations():
+    with pytest.raises(ScnError, match="malformed policy spec"):
+        Cell("ppo", "Hopper-v5", "scn-0", 1, 100)
+    with pytest.raises(ScnError, match="not available for ES"):
+        Cell("es", "ALE/Pong-v5", "cnn-scn-8", 1, 100)
+    with pytest.raises(ScnError, match="takes a PPOConfig"):
+        Cell("ppo", "Hopper-v5", "scn-16", 1, 100, ESConfig())
+    lin = Cell("ppo", "Hopper-v5", "linear", 1, 100)
+    mlp = Cell("ppo", "Hopper-v5", "mlp-16", 1, 100)
+    with pytest.raises(ScnError, match="std 0"):
+        Evaluation("run", (lin,), noise="action", noise_std=0.0)
+    with pytest.raises(ScnError, match="non-negative"):
+        Evaluation("run", (lin,), noise="obs", noise_std=-1.0)
+    with pytest.raises(ScnError, match="linear run and an mlp run"):
+        Evaluation("pseudo", (mlp, lin))
+    with pytest.raises(ScnError, match="share env, algo and seed"):
+        Evaluation("pseudo", (lin, Cell("ppo", "Hopper-v5", "mlp-16", 2, 100)))
+    with pytest.raises(ScnError, match="outside the sweep"):
+        Sweep("x", (lin,), (Evaluation("run", (mlp,)),))
+    with pytest.raises(ScnError, match="empty grid"):
+        Sweep("x", ())
+    with pytest.raises(ScnError, match="share Hopper-v5/ppo/linear/seed-1"):
+        Sweep("x", (lin, Cell("ppo", "Hopper-v5", "linear", 1, 200)))
+
+
+# -- cells as scn train commands ---------------------------------------------------------------
+def test_train_args_parse_back_to_the_cell():
+    cfg = PPOConfig(num_steps=64, num_minibatches=2, update_epochs=1, anneal_lr=False,
+                    learning_rate=1e-3)
+    cell = Cell("ppo", "InvertedPendulum-v5", "scn-16", 3, 256, cfg, checkpoint_every=1)
+    args = cell.train_args("/tmp/x", resume=True)
+    assert "--ppo.no-anneal-lr" in args and "--ppo.clip-coef" not in args
+    cmd = tyro.cli(TrainCmd, args=args[1:])
+    assert cmd.ppo == cfg and cmd.resume and cmd.seed == 3 and cmd.total_timesteps == 256
+    assert cmd.checkpoint_every == 1 and cmd.out == "/tmp/x" and cmd.policy == "scn-16"
+    es = Cell("es", "Hopper-v5", "scn-16", 1, 500, {"population": 4, "ray_address": "auto"})
+    cmd = tyro.cli(TrainCmd, args=es.train_args("/tmp/y", resume=False)[1:])
+    assert cmd.es == ESConfig(population=4, ray_address="auto") and not cmd.resume
+    # the trainer's own config.json, less version and commit
+    assert cell.expected_config()["ppo"]["num_steps"] == 64
+    assert cell.expected_config()["algo"] == "ppo"
+
+
+# -- the manifest ------------------------------------------------------------------------------
+def test_manifest_round_trip(tmp_path):
+    sw = sets.learned_structure(envs=("Hopper-v5",), seeds=(1, 2), budget=1000,
+                                ppo={"num_steps": 64, "num_minibatches": 2})
+    assert Sweep.from_json(json.loads(json.dumps(sw.to_json()))) == sw
+    write_manifest(sw, tmp_path)
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["experiment"] == "learned-structure" and doc["format"] == "scn-sweep"
+    cell = doc["cells"][0]
+    assert cell["path"] == "Hopper-v5/ppo/scn-16/seed-1" and cell["config"]["num_steps"] == 64
+    ev = doc["evaluations"][-1]
+    assert ev["path"] == "evals/Hopper-v5/es/pseudo-scn-16/seed-2/full_none_0.json"
+    assert ev["sources"] == ["Hopper-v5/es/linear/seed-2", "Hopper-v5/es/mlp-16/seed-2"]
+    assert load_manifest(tmp_path) == sw
+
+
+def test_manifest_merges_and_keeps_statuses(tmp_path):
+    small = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",))
+    write_manifest(small, tmp_path, {small.cells[0].run_dir: {"status": "failed",
+                                                               "error": "boom"}})
+    bigger = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(2,), algos=("ppo",))
+    merged = write_manifest(bigger, tmp_path)
+    assert [c.seed for c in merged.cells] == [1, 1, 2, 2]
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["cells"][0]["error"] == "boom" and "status" not in doc["cells"][2]
+    # another experiment shares the directory and its common runs
+    other = sets.ablation(envs=("Hopper-v5",), seeds=(1,))
+    shared = write_manifest(other, tmp_path)
+    assert shared.name == "scn-vs-mlp+ablation"
+    assert len([c for c in shared.cells if c.policy == "scn-16" and c.seed == 1]) == 1
+    clashing = sets.ablation(envs=("Hopper-v5",), seeds=(1,), budget=1000)
+    with pytest.raises(ScnError, match="with other settings"):
+        write_manifest(dataclasses.replace(clashing, name="robustness"), tmp_path)
+
+
+def test_corrupt_manifest_is_reported_and_kept(tmp_path):
+    (tmp_path / "sweep.json").write_text("{not json")
+    with pytest.raises(ScnError, match="corrupt"):
+        write_manifest(sets.ablation(envs=("Hopper-v5",), seeds=(1,)), tmp_path)
+    assert (tmp_path / "sweep.json").read_text() == "{not json"
+
+
+# -- the CLI -----------------------------------------------------------------------------------
+def test_experiment_list(capsys):
+    main(["experiment", "list"])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 7 and lines[0].startswith("scn-vs-mlp")
+    assert "120 runs (2 algos x 6 envs x 2 policies x 5 seeds)" in lines[0]
+    assert "presets: quick" in lines[0] and "Table 3" in lines[-1]
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["experiment", "run", "nope"], "unknown experiment 'nope'"),
+    (["experiment", "run", "scn-vs-mlp", "--seeds"], "empty grid: --seeds"),
+    (["experiment", "run", "scn-vs-mlp", "--seeds", "1,x"], "--seeds takes integers"),
+    (["experiment", "run", "scn-vs-mlp", "--seeds", "1,-2"], "non-negative"),
+    (["experiment", "run", "scn-vs-mlp", "--budget", "0"], "--budget must be a positive"),
+    (["experiment", "run", "scn-vs-mlp", "--envs", "HalfCheetah-v9"], "did you mean HalfCheetah"),
+    (["experiment", "run", "atari"], "pip install 'scn[atari]'"),
+    (["experiment", "run", "driving"], "urban driving envs"),
+    (["sweep", "--envs", "Hopper-v5", "--policies"], "empty grid: --policies"),
+    (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
+     "does not answer"),
+    (["sweep", "--envs", "Hopper-v5", "--ray-address", "auto"], "needs --executor ray"),
+])
+def test_bad_cli_input(tmp_path, capsys, args, fragment):
+    if "atari" in args:
+        pytest.importorskip("scn.envs")
+        try:
+            import ale_py  # noqa: F401
+        except ImportError:
+            pass
+        else:
+            pytest.skip("ale-py is installed")
+    if "driving" in args:
+        from scn.envs import make_env
+
+        try:
+            make_env("scn/Merge-v0").close()
+        except Exception:
+            pass
+        else:
+            pytest.skip("the driving envs exist")
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("scn: error:") and fragment in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
