@@ -24,7 +24,7 @@ def test_gymnasium_faces():
     env = gym.make(ENV)
     obs, _ = env.reset(seed=3)
     assert obs.shape == (3,) and env.action_space.shape == (1,)
-    obs2, reward, terminated, truncated, info = env.step(np.array([0.5], np.float32))
+    _, reward, terminated, truncated, info = env.step(np.array([0.5], np.float32))
     assert isinstance(reward, float) and not terminated and not truncated and "goal" in info
     with pytest.raises(ScnError, match="not finite"):
         env.step(np.array([np.nan], np.float32))
@@ -42,7 +42,8 @@ def test_ppo_jax_backend_runs_and_is_deterministic(tmp_path):
     run = RunSpec(ENV, "scn-16", 1, 4 * CFG.batch_size, "jax", checkpoint_every=1)
     a = train_ppo(run, CFG, str(tmp_path / "a"))
     b = train_ppo(run, CFG, str(tmp_path / "b"))
-    assert a["timesteps"] == 4 * CFG.batch_size and a["episodes"] > 0
+    assert a["timesteps"] == 4 * CFG.batch_size and a["episodes"] > 0 and a == {
+        **b, "wall_time_s": a["wall_time_s"], "steps_per_second": a["steps_per_second"]}
     assert (tmp_path / "a/episodes.csv").read_text() == (tmp_path / "b/episodes.csv").read_text()
     rows = (tmp_path / "a/episodes.csv").read_text().splitlines()[1:]
     assert all(int(r.split(",")[2]) <= 50 for r in rows)  # lengths within the time limit
