@@ -18,11 +18,10 @@ import tempfile
 import time
 
 from scn.envs.bench import bench_env
+from scn.experiments.sets import DRIVING_PPO  # the driving experiment's PPO settings
 
 OURS = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 HIGHWAY = ("intersection-v0", "merge-v0")
-# PPO on the driving envs (the driving experiment's settings): 64 envs x 256 steps per batch
-PPO_DRIVING = {"num_envs": 64, "num_steps": 256, "num_minibatches": 4, "update_epochs": 4}
 
 
 def highway_rate(env_id: str, seconds: float) -> tuple[float, int]:
@@ -48,12 +47,12 @@ def highway_rate(env_id: str, seconds: float) -> tuple[float, int]:
 
 
 def ppo_rate(env_id: str, total: int) -> float:
-    from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+    from scn.trainers.ppo import RunSpec, train_ppo
 
     out = tempfile.mkdtemp()
     try:
         summary = train_ppo(RunSpec(env_id, "scn-16", 1, total, "jax"),
-                            PPOConfig(**PPO_DRIVING), os.path.join(out, "run"))
+                            DRIVING_PPO, os.path.join(out, "run"))
         return summary["steps_per_second"]
     finally:
         shutil.rmtree(out)
@@ -82,7 +81,9 @@ def main() -> None:
                   f"(per simulator update) |")
     for ours in OURS:
         sps = ppo_rate(ours, args.ppo_steps)
-        print(f"| PPO scn-16 end to end on {ours} ({PPO_DRIVING}) | 64 | {sps:,.0f} | | |")
+        print(f"| PPO scn-16 end to end on {ours} ({DRIVING_PPO.num_envs} envs x "
+              f"{DRIVING_PPO.num_steps} steps, {DRIVING_PPO.num_minibatches} minibatches x "
+              f"{DRIVING_PPO.update_epochs} epochs) | {DRIVING_PPO.num_envs} | {sps:,.0f} | | |")
 
 
 if __name__ == "__main__":

@@ -266,7 +266,7 @@ def test_experiment_list(capsys):
     (["experiment", "run", "scn-vs-mlp", "--budget", "0"], "--budget must be a positive"),
     (["experiment", "run", "scn-vs-mlp", "--envs", "HalfCheetah-v9"], "did you mean HalfCheetah"),
     (["experiment", "run", "atari"], "pip install 'scn[atari]'"),
-    (["experiment", "run", "driving"], "urban driving envs"),
+    (["experiment", "run", "driving", "--envs", "scn/Merj-v0"], "did you mean scn/Merge-v0"),
     (["sweep", "--envs", "Hopper-v5", "--policies"], "empty grid: --policies"),
     (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
      "does not answer"),
@@ -281,15 +281,6 @@ def test_bad_cli_input(tmp_path, capsys, args, fragment):
             pass
         else:
             pytest.skip("ale-py is installed")
-    if "driving" in args:
-        from scn.envs import make_env
-
-        try:
-            make_env("scn/Merge-v0").close()
-        except Exception:
-            pass
-        else:
-            pytest.skip("the driving envs exist")
     with pytest.raises(SystemExit) as exc:
         main([*args, "--out", str(tmp_path / "out")])
     assert exc.value.code == 2

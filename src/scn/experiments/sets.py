@@ -42,6 +42,10 @@ MUJOCO_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "A
 LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                     "Humanoid-v5")
 DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
+# PPO on the driving envs (the paper gives no settings): 64 envs stepped inside XLA, batches of
+# 8192 steps; 16 minibatches x 10 epochs keep ppo2's number of gradient steps per sample in the
+# same range (with 4 x 4, PPO barely moved in 500k steps: measured, docs/results.md)
+DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10)
 # the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
 ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
                                "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")
@@ -241,7 +245,7 @@ def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     """
     check_grid_options(budget, seeds, envs, algos, ALGOS, "driving")
     cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every,
-                 es_base=ESConfig(evaluator="jax"), ppo_backend="jax")
+                 ppo_base=DRIVING_PPO, es_base=ESConfig(evaluator="jax"), ppo_backend="jax")
     return Sweep("driving", cells, (), "SCN-16 vs MLP-64 on urban driving (paper set 6)")
 
 
@@ -311,8 +315,8 @@ EXPERIMENTS: Mapping[str, ExperimentSet] = MappingProxyType({s.name: s for s in 
                   "Sec. 6: Locomotor Net vs SCN-16 vs MLP-64 with ES (Fig. 10)"),
     ExperimentSet("driving", driving,
                   "set 6: SCN-16 vs MLP-64 on urban driving, ES and PPO (Table 2)",
-                  needs="scn's urban driving envs (scn/UnprotectedLeftTurn-v0, scn/Merge-v0), "
-                        "which this version of scn does not provide yet"),
+                  needs="scn's urban driving envs (scn.envs.driving: scn/UnprotectedLeftTurn-v0, "
+                        "scn/Merge-v0)"),
     ExperimentSet("atari", atari,
                   "set 7: SCN-8 vs MLP-512 (+ MLP-8) on Atari with PPO (Table 3, Fig. 9)",
                   needs="the Atari extra: pip install 'scn[atari]'"),
