@@ -4,6 +4,26 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
+_CACHE_VARS = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+               "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _shared_jax_compile_cache(tmp_path_factory):
+    """CLI subprocesses started by the tests share one persistent JAX compilation cache, so each
+    distinct program compiles once per test session instead of once per process."""
+    old = {k: os.environ.get(k) for k in _CACHE_VARS}
+    os.environ.update(dict(zip(_CACHE_VARS, (str(tmp_path_factory.mktemp("jax-cache")), "0",
+                                             "-1"), strict=True)))
+    yield
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
 
 def sigkill_after_rows(cmd: list[str], out: Path, rows: int, timeout: float = 240) -> None:
     """Start ``cmd`` (a training run writing to ``out``), SIGKILL it once its progress.csv has

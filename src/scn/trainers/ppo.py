@@ -360,9 +360,10 @@ def train_ppo(run: RunSpec, cfg: PPOConfig, out: str, resume: bool = False,
 
 def make_collector(run: RunSpec, cfg: PPOConfig):
     """``(collector, policy)`` for the run's env and backend (host envs, or XLA for JAX envs)."""
-    from scn.envs import is_jax_env
+    from scn.envs import check_env_id, is_jax_env
 
     if run.backend == "jax":
+        check_env_id(run.env_id)
         if not is_jax_env(run.env_id):
             from scn.envs import jax_env_ids
 
