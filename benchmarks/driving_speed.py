@@ -1,11 +1,12 @@
 """Steps per second of the JAX driving envs: a jitted ``lax.scan`` of 100 batched steps.
 
 Run: .venv/bin/python benchmarks/driving_speed.py [--scenario left_turn merge] [--batch 1 64 4096]
-Each step draws uniform random actions in [-1, 1] and auto-resets finished envs
-(``autoreset_step_batch``: a fresh reset state is computed for every env every step and selected
-where done), keys split per step as a trainer would. One warm-up call (compile + first run), then
-the best of ``--repeats`` timed calls. Also times the same loop written literally as ``step_batch``
-+ ``reset_batch`` + ``where`` (``--literal``), which computes the observation twice.
+Each step draws uniform random actions in [-1, 1] and auto-resets finished envs with
+``autoreset_step_batch`` (the state becomes ``where(done, fresh episode from the step's keys,
+state)``; it spawns only the finished envs when they are at most B/8), keys split per step as a
+trainer would; every observation entry is consumed. One warm-up call (compile + first run), then
+the best of ``--repeats`` timed calls. ``--literal`` also times the loop written literally as
+``step_batch`` + ``reset_batch`` + ``where``, which spawns and observes every env twice a step.
 """
 
 from __future__ import annotations

@@ -128,7 +128,7 @@ def test_same_key_same_episode_and_different_keys_differ():
 # ----------------------------------------------------------------------------- batched == single
 
 
-N_SMALL = 8  # one batch size for the small batched tests, so their compiled steps are shared
+N_SMALL = 64  # one batch size for the batched tests, so that they share compiled steps
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -136,14 +136,14 @@ def test_batched_step_equals_single_steps(name):
     n, steps = N_SMALL, 15
     keys = jax.random.split(jax.random.key(1), n)
     state_b, obs_b = jitted(name, "reset_batch")(keys)
-    singles = [jitted(name, "reset")(k) for k in keys]
-    np.testing.assert_allclose(obs_b, np.stack([o for _, o in singles]), atol=1e-5)
+    singles = [jitted(name, "reset")(k) for k in keys[:8]]
+    np.testing.assert_allclose(obs_b[:8], np.stack([o for _, o in singles]), atol=1e-5)
     actions = jax.random.uniform(jax.random.key(2), (steps, n, 1), minval=-1.5, maxval=1.5)
     step_b, step_1 = jitted(name, "step_batch"), jitted(name, "step")
-    states = [s for s, _ in singles]  # (every other env is compared, to keep the test short)
+    states = [s for s, _ in singles[:8]]  # (four envs are compared, to keep the test short)
     for t in range(steps):
         state_b, obs_b, r_b, d_b, info_b = step_b(state_b, actions[t])
-        for i in range(0, n, 2):
+        for i in range(0, 8, 2):
             states[i], obs, r, d, info = step_1(states[i], actions[t, i])
             np.testing.assert_allclose(obs_b[i], obs, atol=1e-5)
             assert float(r_b[i]) == pytest.approx(float(r), abs=1e-5)
@@ -155,13 +155,21 @@ def test_batched_step_equals_single_steps(name):
                 np.testing.assert_allclose(a, b, atol=1e-5)
 
 
+def test_vmap_of_single_reset_matches_the_batched_path():
+    name, n = "left_turn", N_SMALL
+    keys = jax.random.split(jax.random.key(5), n)
+    state_v, obs_v = jax.jit(jax.vmap(env_of(name).reset))(keys)
+    state_b, obs_b = jitted(name, "reset_batch")(keys)
+    np.testing.assert_allclose(obs_v, obs_b, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(state_v), jax.tree.leaves(state_b), strict=True):
+        np.testing.assert_allclose(a, jnp.moveaxis(b, -1, 0), atol=1e-5)
+
+
 def test_vmap_of_single_step_matches_the_batched_path():
     name, n = "left_turn", N_SMALL
     env = env_of(name)
-    keys = jax.random.split(jax.random.key(5), n)
-    state_v, obs_v = jax.jit(jax.vmap(env.reset))(keys)
-    state_b, obs_b = jitted(name, "reset_batch")(keys)
-    np.testing.assert_allclose(obs_v, obs_b, atol=1e-5)
+    state_b, _ = jitted(name, "reset_batch")(jax.random.split(jax.random.key(5), n))
+    state_v = jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0), state_b)  # batch first for vmap
     actions = jnp.full((n, 1), 0.4)
     vstep = jax.jit(jax.vmap(env.step))
     for _ in range(10):
@@ -198,10 +206,10 @@ def test_autoreset_step_batch_starts_new_episodes_where_done():
     np.testing.assert_allclose(new.x[:, 0], stepped.x[:, 0])
 
 
-@pytest.mark.parametrize("n_done", [5, 128])
+@pytest.mark.parametrize("n_done", [4, 64])
 def test_autoreset_spawning_only_done_envs_equals_spawning_all(n_done):
     # from 64 envs on, autoreset_step_batch spawns only the done ones when they are at most B/8
-    name, n = "merge", 128
+    name, n = "left_turn", N_SMALL
     env = env_of(name)
     state, _ = batch(name, n, seed=8)
     t = jnp.where(jnp.arange(n) % (n // n_done) == 0, env.max_steps - 1, 3)
@@ -571,7 +579,7 @@ def _rollout(name: str, n: int):
 def test_full_throttle_crashes_often_and_does_not_solve_the_task(name):
     keys = jax.random.split(jax.random.key(21), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["full_throttle"](keys))
-    assert crash.mean() >= 0.35  # measured on 1024 episodes: 0.50 (left turn), 0.92 (merge)
+    assert crash.mean() >= 0.35  # measured on 1024 episodes: 0.50 (left turn), 0.93 (merge)
     assert ret.mean() < 50
     assert np.all((ret > 50) == goal)  # a return above 50 means the goal, without a crash
 
@@ -588,7 +596,7 @@ def test_waiting_forever_times_out_with_a_negative_return(name):
 def test_a_scripted_gap_policy_solves_most_episodes(name):
     keys = jax.random.split(jax.random.key(22), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["gap"](keys))
-    assert (ret > 50).mean() >= 0.7  # measured on 1024 episodes: 0.82 (left turn), 0.89 (merge)
+    assert (ret > 50).mean() >= 0.7  # measured on 1024 episodes: 0.82 (left turn), 0.90 (merge)
     assert np.all((ret > 50) == goal)
     assert crash.mean() <= 0.1
 

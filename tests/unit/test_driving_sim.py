@@ -92,6 +92,12 @@ def test_bicycle_constant_steer_gives_circle_of_radius_l_over_tan():
     np.testing.assert_allclose([-D / 2, -E / 2], [0.0, radius], atol=0.05 * radius)
 
 
+def test_bicycle_carried_sin_cos_stay_with_the_heading():
+    _, _, h, s, c, _ = _drive(0.0, 0.0, 0.2, 8.0, 1000, steer=0.3)  # 100 s of hard turning
+    assert abs(float(s) - np.sin(float(h))) < 1e-5 and abs(float(c) - np.cos(float(h))) < 1e-5
+    assert abs(float(s * s + c * c) - 1.0) < 1e-6
+
+
 def test_bicycle_speed_is_clamped_no_reversing():
     *_, v = _drive(0.0, 0.0, 0.0, 1.0, 20, accel=-5.0)
     assert float(v) == 0.0

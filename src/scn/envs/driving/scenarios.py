@@ -418,7 +418,7 @@ def _left_turn_layout(cfg: LeftTurnConfig) -> Layout:
     w, n = cfg.lane_width, cfg.num_lanes
     half = n * w  # half width of each road
     radius = _turn_radius(cfg)
-    n_arc = 16
+    n_arc = 12  # 7.5 degree chords: 2 cm from the circle; headings interpolate the tangents
     track = Track.from_pieces((w / 2, -half - cfg.approach_length), np.pi / 2,
                               [("line", cfg.approach_length), ("arc", radius, np.pi / 2, n_arc),
                                ("line", cfg.exit_length)])
@@ -542,14 +542,6 @@ def _select(done: jax.Array, fresh, old):
         d = done.reshape((1,) * (a.ndim - done.ndim) + done.shape)
         return jnp.where(d, a, b)
     return jax.tree.map(sel, fresh, old)
-
-
-def _buffer(tree, t: jax.Array):
-    """``tree`` as XLA buffers, unfused into its consumers: the outputs of a conditional (whose
-    predicate, ``t >= 0``, XLA cannot fold) are always materialised. For gathered values, which
-    XLA:CPU would otherwise recompute, expression and all, inside every consumer. Under ``vmap``
-    the conditional becomes a select of two identical branches."""
-    return jax.lax.cond(t.ravel()[0] >= 0, lambda a: a, lambda a: a, tree)
 
 
 def _seed_from_key(key: jax.Array) -> jax.Array:
@@ -832,11 +824,11 @@ class DrivingEnv:
         car = materialize(sum0([jnp.where(rank[i] == slots, i, 0) for i in range(m)]))
 
         # gather the slots' cars' raw state, then features on [K, *batch] arrays
-        def gather(a):
-            return jnp.take_along_axis(a, car, axis=0)
+        def gather(a):  # car is in [0, M): no bounds handling
+            return jnp.take_along_axis(a, car, axis=0, mode="promise_in_bounds",
+                                       wrap_negative_indices=False)
 
-        gx, gy, gv, gs, gc, gkey = _buffer((gather(st.x), gather(st.y), gather(st.v),
-                                            gather(sn), gather(cs), gather(key)), st.t)
+        gx, gy, gv, gs, gc, gkey = (gather(a) for a in (st.x, st.y, st.v, sn, cs, key))
         rx = gx + half_wb * gc - ecx[None]
         ry = gy + half_wb * gs - ecy[None]
         dvx, dvy = gv * gc - (st.ego_v * ec)[None], gv * gs - (st.ego_v * es)[None]

@@ -1,22 +1,25 @@
 """Vehicle simulation primitives for the driving scenarios: pure ``jax.numpy`` on any shape.
 
 Everything here is elementwise over arrays whose leading axis (where there is one) is the vehicle
-axis: the scenarios call it on ``[N]`` arrays for one env and on ``[N, B]`` arrays (batch axis
-last) for ``B`` envs, so one code path serves ``step``, ``vmap(step)`` and ``step_batch``.
+axis and whose trailing axes are batch axes: the scenarios call it on ``[M]`` arrays for one env
+and on ``[M, B]`` arrays (batch axis last) for ``B`` envs, so one code path serves ``step``,
+``vmap(step)`` and ``step_batch``.
 
-* Kinematic bicycle (Thrun et al. 2006, "Stanley: the robot that won the DARPA Grand Challenge",
-  the model the paper cites), reference point at the rear axle, state ``(x, y, heading, v)``.
+* Kinematic bicycle (as in Thrun et al. 2006, "Stanley: the robot that won the DARPA Grand
+  Challenge", which the paper cites), reference point at the rear axle.
 * Tracks: polylines with cumulative arc length; projection of a point gives arc length, signed
-  cross-track error, track heading and curvature there.
-* Stanley steering (Thrun et al. 2006, eq. for the front-axle steering law).
+  cross-track error, track heading and curvature there. Straight traffic lanes.
+* Stanley steering (Thrun et al. 2006).
 * Intelligent Driver Model (Treiber, Hennecke, Helbing 2000).
 * Oriented-box collision by the separating axis test.
-* A counter-based hash random stream (MurmurHash3's 32-bit finaliser) for traffic noise.
+* A counter-based hash random stream (MurmurHash3's 32-bit finaliser, SplitMix-style counters).
 
-Speed notes: on XLA:CPU ``jnp.sin``/``cos`` cost ~6 ns per element, ``tan`` ~16 ns and ``atan2``
-~34 ns, against ~0.5 ns for a multiply-add; ``sin_cos`` and ``arctan`` below are polynomial versions
-accurate to ~1.5e-7 that run 4x faster, and ``jax.random`` (threefry, ~40 ns per 32-bit word when
-vmapped over per-env keys) is replaced for per-step noise by ``hash_bits`` (~1.6 ns per word).
+Speed notes (measured on the 2-core development machine): on XLA:CPU ``jnp.sin``/``cos`` cost
+~6 ns per element, ``tan`` ~16 ns and ``atan2`` ~34 ns, against ~0.5 ns for a multiply-add;
+``sin_cos`` and ``arctan`` below are polynomial versions accurate to ~1.5e-7 that run 4x faster.
+``jax.random`` (threefry, ~40 ns per 32-bit word when vmapped over per-env keys) is replaced for
+spawning and per-step noise by ``hash_bits`` (~1.6 ns per word). ``materialize`` and the unrolled
+reductions (``sum0``...) work around XLA:CPU fusion behaviour; see their docstrings.
 """
 
 from __future__ import annotations
@@ -208,18 +211,6 @@ def approx_normal(words: jnp.ndarray) -> jnp.ndarray:
 # ----------------------------------------------------------------------------- vehicles
 
 
-@dataclass(frozen=True)
-class VehicleShape:
-    """Size of every vehicle (one car model for ego and traffic)."""
-
-    length: float = 4.5
-    """m, bumper to bumper"""
-    width: float = 1.8
-    """m"""
-    wheelbase: float = 2.7
-    """m; the box centre sits half a wheelbase ahead of the rear axle (equal overhangs)"""
-
-
 def bicycle_step(x, y, heading, sin, cos, v, accel, steer, wheelbase: float, v_max: float,
                  dt: float = DT):
     """One step of the kinematic bicycle model about the rear axle.
@@ -232,8 +223,9 @@ def bicycle_step(x, y, heading, sin, cos, v, accel, steer, wheelbase: float, v_m
 
     ``sin``/``cos`` are those of ``heading``, carried along with it: they are advanced by the
     exact rotation of the step's heading change (|change| <= pi/4, which the env's config
-    validation guarantees) and renormalised, which costs less than half of a fresh ``sin_cos``
-    and keeps them within ~1e-6 of ``sin_cos(heading)`` over thousands of steps.
+    validation guarantees) and renormalised, which costs less than half of a fresh ``sin_cos``;
+    they stay within ~1e-5 of ``sin_cos(heading)`` over an episode (~1e-4 after 20,000 steps of
+    hard turning).
 
     Returns ``(x, y, heading, sin, cos, v)`` after the step.
     """
@@ -242,7 +234,8 @@ def bicycle_step(x, y, heading, sin, cos, v, accel, steer, wheelbase: float, v_m
     turn = materialize(v_mean * tan_steer / wheelbase * dt)
     st, ct = sin_cos_small(turn)
     s_raw, c_raw = sin * ct + cos * st, cos * ct - sin * st
-    norm = jax.lax.rsqrt(s_raw * s_raw + c_raw * c_raw)
+    # renormalise: 1/sqrt(n2) for n2 = 1 + eps (eps ~ 1e-7) is 1.5 - n2/2 to O(eps^2)
+    norm = 1.5 - 0.5 * (s_raw * s_raw + c_raw * c_raw)
     s, c = materialize((s_raw * norm, c_raw * norm))
     return (x + v_mean * c * dt, y + v_mean * s * dt, wrap_angle(heading + turn), s, c, v_new)
 
