@@ -80,3 +80,19 @@ def test_bad_input(tmp_path):
     res = scn_cli("train", "--env", "Hopper-v5", "--backend", "jax", "--out", str(tmp_path / "y"))
     assert res.returncode == 2 and "JAX-native" in res.stderr
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_render_a_run_and_a_random_episode(ppo_run, tmp_path):
+    from PIL import Image
+
+    res = scn_cli("render", str(ppo_run), "--out", str(tmp_path / "ep.gif"), "--max-steps", "20")
+    assert res.returncode == 0, res.stderr
+    gif = Image.open(tmp_path / "ep.gif")
+    assert gif.n_frames == 21 and "20 steps" in res.stdout
+    res = scn_cli("render", "--env", "scn/UnprotectedLeftTurn-v0", "--random", "--out",
+                  str(tmp_path / "strip.png"), "--max-steps", "15")
+    assert res.returncode == 0, res.stderr
+    strip = Image.open(tmp_path / "strip.png")
+    assert strip.width > 3 * strip.height  # a horizontal strip of frames
+    bad = scn_cli("render", str(ppo_run), "--out", str(tmp_path / "ep.mp4"))
+    assert bad.returncode == 2 and ".gif or .png" in bad.stderr
