@@ -136,14 +136,16 @@ class JaxCollector:
 
 
 class JaxEvaluator:
-    """ES members evaluated inside XLA: one batch of envs, one episode per member."""
+    """ES members evaluated inside XLA: one batch of envs, one episode per member.
+
+    The scan always runs the env's full time limit; members that finished early are masked out.
+    """
 
     def __init__(self, env_id: str, policy_spec: str):
+        from scn.envs.jax_envs import spaces
         from scn.policies import make_policy, ravel
 
         self.env = env = make_jax_env(env_id)
-        from scn.envs.jax_envs import spaces
-
         self.policy = policy = make_policy(policy_spec, "es", *spaces(env))
         _, unravel = ravel(policy.init(jax.random.key(0)))
 
