@@ -59,6 +59,14 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def config_diff(stored: dict, expected: dict) -> list[str]:
+    """``key: A there, B now`` for each differing key of two run configs (version keys aside)."""
+    old, new = _flatten(stored), _flatten(expected)
+    keys = sorted(k for k in set(old) | set(new) if k.split(".")[0] not in _VOLATILE
+                  and old.get(k) != new.get(k))
+    return [f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in keys]
+
+
 def episode_stats(returns: list[float]) -> dict[str, float]:
     """The paper's metrics: average over all episodes, final = mean of the last 100."""
     if not returns:
@@ -109,13 +117,10 @@ class RunDir:
             stored = json.loads(cfg_path.read_text())
         except json.JSONDecodeError as e:
             raise ScnError(f"cannot resume {self.path}: config.json is corrupt ({e})") from e
-        old, new = _flatten(stored), _flatten(self.config)
-        diff = sorted(k for k in set(old) | set(new) if k.split(".")[0] not in _VOLATILE
-                      and old.get(k) != new.get(k))
+        diff = config_diff(stored, self.config)
         if diff:
-            shown = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff[:4])
             raise ScnError(f"cannot resume {self.path}: it was started with other settings "
-                           f"({shown})")
+                           f"({', '.join(diff[:4])})")
 
     @property
     def finished(self) -> bool:

@@ -57,6 +57,7 @@ import socket
 import subprocess
 import sys
 import time
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
@@ -64,6 +65,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scn.errors import ScnError, require
+from scn.experiments.runs import config_diff
 from scn.fileio import atomic_write
 from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig, RunSpec
@@ -74,8 +76,6 @@ Noise = Literal["none", "action", "obs"]
 ALGOS: tuple[str, ...] = ("ppo", "es")
 MANIFEST = "sweep.json"
 MANIFEST_FORMAT = "scn-sweep"
-# config keys the trainers add that may differ between a run and its resumption (as in RunDir)
-_VOLATILE = ("scn_version", "git_commit")
 
 Echo = Callable[[str], None]
 
@@ -422,24 +422,6 @@ class Plan:
     reason: str = ""
 
 
-def config_diff(stored: Mapping[str, Any], expected: Mapping[str, Any]) -> list[str]:
-    """``key: A there, B now`` for each differing key of two run configs (version keys aside)."""
-    old, new = _flatten(stored), _flatten(expected)
-    keys = sorted(k for k in set(old) | set(new) if k.split(".")[0] not in _VOLATILE
-                  and old.get(k) != new.get(k))
-    return [f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in keys]
-
-
-def _flatten(d: Mapping, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def plan_run(cell: Cell, path: Path) -> Plan:
     """Decide from the directory alone; never changes anything but an empty leftover dir."""
     if not path.exists():
@@ -592,23 +574,25 @@ def run_train_command(args: list[str], log_path: str, die_with_parent: bool = Fa
     return rc, "" if rc == 0 else error_line(Path(log_path), rc)
 
 
-class Executor:
+class Executor(ABC):
     """Where the training processes of a sweep run. ``slots``: how many at once."""
 
     slots: int = 1
 
     @property
+    @abstractmethod
     def running(self) -> int:
-        raise NotImplementedError
+        """Jobs submitted and not yet returned by ``wait``."""
 
+    @abstractmethod
     def submit(self, job: Job) -> None:
-        raise NotImplementedError
+        """Start a job (the caller keeps ``running < slots``)."""
 
+    @abstractmethod
     def wait(self) -> tuple[Job, Outcome]:
         """Block until one submitted job ends."""
-        raise NotImplementedError
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (optional hook: nothing to stop by default)
         """Stop whatever still runs (their runs resume from their last checkpoint later)."""
 
 
