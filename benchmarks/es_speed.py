@@ -6,8 +6,10 @@ episodes, so one generation is 60,000 env steps. Reports steady-state ES steps/s
 after the first; each includes the unperturbed-policy episode and the update) for the serial
 evaluator and for the process evaluator with each worker count, and the bare simulator rate
 (random actions) measured in the same run. A MuJoCo step's cost depends on the state (contacts),
-so the serial run also reports the share of its wall time spent inside ``env.step`` itself: the
-part of ES that is the simulator, whatever the policies do.
+so the serial run also reports the share of its wall time spent inside ``env.step`` itself (the
+part of ES that is the simulator, whatever the policies do), and the bare simulator is also
+timed replaying the ES members' own episodes (same reset seeds, same actions) of the run's last
+generation: the simulator's rate on the states ES visits.
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ import csv
 import os
 import tempfile
 import time
+from typing import ClassVar
+
+import gymnasium as gym
+import numpy as np
 
 from ppo_vs_sb3 import bare_simulator
 from scn.trainers.es import ESConfig, train_es
@@ -26,14 +32,22 @@ ENV = "HalfCheetah-v5"
 
 
 class TimedEnv:
-    """Delegates to an env and adds up the seconds spent in its ``step``."""
+    """Delegates to an env, adds up the seconds spent in its ``step`` and records every
+    episode's reset seed and actions (``episodes``, oldest first)."""
 
     total = 0.0
+    episodes: ClassVar[list[tuple[int, list]]] = []
 
     def __init__(self, env):
         self.env = env
 
+    def reset(self, *, seed=None, options=None):
+        TimedEnv.episodes.append((seed, []))
+        self._actions = TimedEnv.episodes[-1][1]
+        return self.env.reset(seed=seed, options=options)
+
     def step(self, action):
+        self._actions.append(np.array(action))
         start = time.perf_counter()
         out = self.env.step(action)
         TimedEnv.total += time.perf_counter() - start
@@ -43,11 +57,13 @@ class TimedEnv:
         return getattr(self.env, name)
 
 
-def simulator_share(generations: int) -> float:
-    """Fraction of a serial ES run's steady-state wall time spent inside env.step."""
+def simulator_share(generations: int) -> tuple[float, list[tuple[int, list]]]:
+    """Fraction of a serial ES run's steady-state wall time spent inside env.step, and the
+    episodes (reset seed, actions) of its last generation's members."""
     from scn.trainers import evaluators
 
     original = evaluators.make_env
+    TimedEnv.episodes = []
     evaluators.make_env = lambda env_id: TimedEnv(original(env_id))
     marks: dict[str, float] = {}
 
@@ -60,9 +76,24 @@ def simulator_share(generations: int) -> float:
         with tempfile.TemporaryDirectory() as tmp:
             train_es(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
                      ESConfig(), os.path.join(tmp, "run"), progress=after_generation)
-            return TimedEnv.total / (time.perf_counter() - marks["start"])
+            share = TimedEnv.total / (time.perf_counter() - marks["start"])
+            return share, TimedEnv.episodes[-60:]  # the last generation's 60 members
     finally:
         evaluators.make_env = original
+
+
+def replayed_simulator(episodes: list[tuple[int, list]]) -> float:
+    """Steps/s of ``gym.make(ENV).step`` replaying recorded episodes (resets included)."""
+    env = gym.make(ENV)
+    steps, elapsed = 0, 0.0
+    for seed, actions in episodes:
+        start = time.perf_counter()
+        env.reset(seed=seed)
+        for a in actions:
+            env.step(a)
+        elapsed += time.perf_counter() - start
+        steps += len(actions)
+    return steps / elapsed
 
 
 def es_rate(generations: int, **cfg) -> float:
@@ -88,8 +119,11 @@ def main() -> None:
     serial = es_rate(args.generations)
     print(f"ES serial evaluator:                  {serial:8.0f} steps/s = {serial / sim:.0%} "
           "of the simulator")
-    share = simulator_share(args.generations)
+    share, episodes = simulator_share(args.generations)
     print(f"serial ES wall time inside env.step:  {share:8.0%} (generations after the first)")
+    replayed = replayed_simulator(episodes)
+    print(f"bare simulator replaying the last generation's {len(episodes)} episodes: "
+          f"{replayed:8.0f} steps/s; ES serial = {serial / replayed:.0%} of it")
     for k in args.workers:
         rate = es_rate(args.generations, evaluator="process", num_workers=k)
         print(f"ES process evaluator, {k} worker(s):    {rate:8.0f} steps/s = {rate / sim:.0%} "

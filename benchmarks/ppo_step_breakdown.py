@@ -46,11 +46,12 @@ def main() -> None:
     high = np.asarray(policy.action.high, np.float32)
     action = np.zeros((1, policy.action.dim), np.float32)
     done, reward = np.zeros(1, bool), np.ones(1)
+    noise = agent.draw_noise(1, 1)[0]
     rows = {
         "gym env.step (the bare simulator)": per_call_us(lambda: envs.envs[0].step(action[0])),
         "host envs.step (env + bookkeeping)": per_call_us(lambda: envs.step(action)),
         "numpy policy forward": per_call_us(lambda: agent._pi(obs_n, None)),
-        "agent.act (forward + sampling)": per_call_us(lambda: agent.act(obs_n, None)),
+        "agent.act (forward + sampling)": per_call_us(lambda: agent.act(obs_n, None, noise)),
         "action clip": per_call_us(lambda: np.minimum(np.maximum(action, low), high)),
         "obs normalisation (+ running stats)": per_call_us(lambda: agent.observe(obs)),
         "reward scaling (+ running return std)": per_call_us(

@@ -385,16 +385,22 @@ def test_obs_entries_for_a_crafted_state():
     np.testing.assert_array_equal(obs[17:], 0.0)  # every other slot absent
 
 
-def test_nearest_agents_come_nearest_first():
-    _, obs = batch("left_turn", 256, seed=3)
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_approaching_agents_come_first_then_receding_ones_nearest_first(name):
+    _, obs = batch(name, 256, seed=3)
     obs = np.asarray(obs)
     agents = obs[:, 10:].reshape(256, 6, 7)
     dist = np.hypot(agents[..., 0], agents[..., 1])
+    receding = np.sum(agents[..., 0:2] * agents[..., 2:4], axis=-1) > 0  # ego frame: pos . vel
     present = agents[..., 6] == 1
     assert present.any(axis=1).mean() > 0.9  # usually someone is within sensing range
-    for d, p in zip(dist, present, strict=True):
-        assert np.all(np.diff(d[p]) >= -1e-6)  # sorted among the present
+    assert (present & receding).any() and (present & ~receding).any()
+    for d, rec, p in zip(dist, receding, present, strict=True):
         assert np.all(p[: p.sum()])  # present slots first
+        rec, d = rec[p], d[p]
+        assert np.all(np.diff(rec.astype(int)) >= 0)  # approaching before receding
+        for group in (~rec, rec):
+            assert np.all(np.diff(d[group]) >= -1e-6)  # nearest first within each
 
 
 # ----------------------------------------------------------------------------- traffic alone

@@ -44,8 +44,12 @@ LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"
 DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 # PPO on the driving envs (the paper gives no settings): 64 envs stepped inside XLA, batches of
 # 8192 steps; 16 minibatches x 10 epochs keep ppo2's number of gradient steps per sample in the
-# same range (with 4 x 4, PPO barely moved in 500k steps: measured, docs/results.md)
-DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10)
+# same range (with 4 x 4, PPO barely moved in 500k steps: measured, docs/results.md). An entropy
+# bonus of 0.03 keeps the Gaussian from settling on "brake" at the left-turn stop line (where
+# every braking action looks the same, so nothing pulls the mean back): left-turn evaluations
+# (seed 1, SCN-16 / MLP-64) 62 / 10 without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
+DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10,
+                        ent_coef=0.03)
 # the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
 ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
                                "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")

@@ -27,7 +27,7 @@ from flax import serialization
 from scn.errors import ScnError
 from scn.experiments.runs import RunDir
 from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
-from scn.running_stats import RunningMeanStd
+from scn.running_stats import HostMeanStd, RunningMeanStd
 from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
 from scn.trainers.common import explained_variance, gae, linear_schedule
 
@@ -190,11 +190,18 @@ class HostAgent:
 
     def __init__(self, policy: Policy, cfg: PPOConfig, num_envs: int, seed: int):
         self.policy, self.cfg = policy, cfg
-        self.obs_rms = RunningMeanStd.zeros(policy.obs_shape)
-        # scalar statistics as Python floats: much cheaper than 0-d arrays, once per step
-        self.ret_rms = RunningMeanStd(0.0, 1.0, 1e-4)
+        self._obs_stats = HostMeanStd(RunningMeanStd.zeros(policy.obs_shape))
+        self._ret_stats = HostMeanStd(RunningMeanStd(0.0, 1.0, 1e-4))
         self.ret = np.zeros(num_envs)  # running discounted return, for reward scaling
         self.rng = np.random.default_rng(seed)
+
+    @property
+    def obs_rms(self) -> RunningMeanStd:
+        return self._obs_stats.snapshot()
+
+    @property
+    def ret_rms(self) -> RunningMeanStd:
+        return self._ret_stats.snapshot()
 
     def set_params(self, policy_params) -> None:
         self._pi = numpy_forward(self.policy, policy_params)
@@ -205,29 +212,38 @@ class HostAgent:
         """Update the obs statistics with raw ``obs [N, *obs]``; return the normalised float32."""
         if not self.cfg.norm_obs:
             return obs.astype(np.float32)
-        self.obs_rms = self.obs_rms.update(obs)
-        return self.obs_rms.normalize(obs, self.cfg.clip_obs).astype(np.float32)
+        self._obs_stats.update(obs)
+        return self._obs_stats.normalize(obs, self.cfg.clip_obs).astype(np.float32)
 
-    def act(self, obs_n: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """Sample actions ``[N, act]`` (or ``[N]`` discrete) for normalised obs ``[N, *obs]``."""
+    def draw_noise(self, num_steps: int, num_envs: int) -> np.ndarray:
+        """The sampling noise of a whole rollout in one call (one call per step costs more):
+        standard normal ``[T, N, act]`` (Gaussian head) or uniform ``[T, N, 1]`` (categorical)."""
+        if self.policy.head == "gaussian":
+            return self.rng.standard_normal((num_steps, num_envs, self.policy.action.dim),
+                                            np.float32)
+        return self.rng.random((num_steps, num_envs, 1))
+
+    def act(self, obs_n: np.ndarray, times: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """Actions ``[N, act]`` (or ``[N]`` discrete) for normalised obs ``[N, *obs]`` and one
+        step of ``draw_noise``."""
         out = self._pi(obs_n, times)
         if self.policy.head == "gaussian":  # float32 throughout: mixed dtypes cost 2x per op
-            return out + self._std * self.rng.standard_normal(out.shape, np.float32)
+            return out + self._std * noise
         # inverse-CDF sampling from softmax(logits)
         probs = np.exp(out - out.max(axis=-1, keepdims=True))
         cdf = probs.cumsum(axis=-1)
-        u = self.rng.random((len(out), 1)) * cdf[:, -1:]
-        return np.minimum((cdf < u).sum(axis=-1), out.shape[-1] - 1)
+        return np.minimum((cdf < noise * cdf[:, -1:]).sum(axis=-1), out.shape[-1] - 1)
 
     def scale_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Baselines VecNormalize: divide by the running std of the discounted return, clip."""
         if not self.cfg.norm_reward:
             return reward
         self.ret = self.ret * self.cfg.gamma + reward
-        self.ret_rms = self.ret_rms.update(self.ret)
+        self._ret_stats.update(self.ret)
         clip = self.cfg.clip_reward
-        scaled = np.minimum(np.maximum(reward / (self.ret_rms.var + 1e-8) ** 0.5, -clip), clip)
-        self.ret = self.ret * ~done
+        scaled = np.minimum(np.maximum(reward / math.sqrt(self._ret_stats.var + 1e-8), -clip),
+                            clip)
+        self.ret[done] = 0.0
         return scaled
 
     def state_dict(self) -> dict:
@@ -235,9 +251,9 @@ class HostAgent:
                 "ret": self.ret, "rng": json.dumps(self.rng.bit_generator.state)}
 
     def load_state_dict(self, d: dict) -> None:
-        self.obs_rms = RunningMeanStd.from_dict(d["obs_rms"])
-        self.ret_rms = RunningMeanStd.from_dict(d["ret_rms"])
-        self.ret = np.asarray(d["ret"], np.float64)
+        self._obs_stats = HostMeanStd(RunningMeanStd.from_dict(d["obs_rms"]))
+        self._ret_stats = HostMeanStd(RunningMeanStd.from_dict(d["ret_rms"]))
+        self.ret = np.array(d["ret"], np.float64)
         self.rng.bit_generator.state = json.loads(d["rng"])
 
 
@@ -252,11 +268,12 @@ def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int,
                        np.float32 if gaussian else np.int32)
     finished = []
     needs_time = agent.policy.needs_time  # only the Locomotor Net reads t
+    noise = agent.draw_noise(num_steps, n)
     for t in range(num_steps):
         obs_buf[t] = obs_n
         if needs_time:
             times[t] = envs.episode_time()
-        action = agent.act(obs_n, times[t])
+        action = agent.act(obs_n, times[t], noise[t])
         # the env gets the action clipped to its bounds; the buffer keeps the sample
         env_action = action if low is None else np.minimum(np.maximum(action, low), high)
         obs, reward, done, episodes = envs.step(env_action)

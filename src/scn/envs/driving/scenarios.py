@@ -47,7 +47,8 @@ idx   entry                                                       scaling
 4     distance along the track to the goal                        / 100 m
 5-8   track curvature at s + 0, 5, 10, 20 m                       x 5 m
 9     time t / max_steps                                          fraction
-10+7k agent k, the k-th nearest traffic car (centre distance) within ``sensing_range`` (60 m):
+10+7k agent k: traffic cars within ``sensing_range`` (60 m), approaching ones (centre distance
+      shrinking) nearest first, then receding ones nearest first; the first K of them:
       +0, +1 relative position, ego frame (x forward, y left)      / 60 m
       +2, +3 relative velocity (v_agent - v_ego), ego frame        / 10 m/s
       +4, +5 cos, sin of (agent heading - ego heading)
@@ -64,8 +65,8 @@ when the ego's box overlaps a traffic car's (ends the episode; a crash in the go
 ``+ goal_reward`` [+200] when s reaches goal_s (ends the episode). The time limit truncates
 (``info["truncated"]``; ``done`` is then True too).
 
-Action: one float in [-1, 1] (clipped), the ego's acceleration: ``a * ego_max_accel`` [3 m/s^2]
-for a >= 0, ``a * ego_max_brake`` [6 m/s^2] for a < 0. A NaN action is treated as 0 (coast) and
+Action: one float in [-1, 1] (clipped), the ego's acceleration: ``a * ego_max_accel`` [5 m/s^2]
+for a >= 0, ``a * ego_max_brake`` [5 m/s^2] for a < 0. A NaN action is treated as 0 (coast) and
 flagged in ``info["nan_action"]``; the Gymnasium wrapper raises on it instead.
 
 Randomness: ``reset(key)`` turns the key's bits into a uint32 episode seed; every spawn draw and
@@ -149,10 +150,11 @@ class DrivingConfig:
     """k in delta = heading_error + arctan(k e / (k_soft + v)), ego and traffic"""
     stanley_softening: float = 1.0
     """k_soft, m/s"""
-    ego_max_accel: float = 3.0
+    ego_max_accel: float = 5.0
     """m/s^2 at action +1"""
-    ego_max_brake: float = 6.0
-    """m/s^2 of braking at action -1"""
+    ego_max_brake: float = 5.0
+    """m/s^2 of braking at action -1 (symmetric by default: a zero-mean exploration policy then
+    neither speeds up nor slows down on average)"""
     ego_max_speed: float = 15.0
     """m/s; ego speed is clamped to [0, ego_max_speed]"""
     ego_spawn_s: tuple[float, float] = (0.0, 15.0)
@@ -811,10 +813,14 @@ class DrivingEnv:
         m = cfg.num_traffic
         idx = np.arange(m, dtype=np.float32).reshape((m,) + (1,) * st.s.ndim)
         present = d2 <= rng * rng
-        # sort keys, all distinct: squared distance (equal ones split by a relative 2^-20 per
-        # index, 8x float32's resolution), out of range last
-        key = materialize(jnp.where(present, (d2 + 1e-6) * (1.0 + idx * 2.0 ** -20),
-                                    1e30 * (1.0 + idx)))
+        # receding cars (centre distance growing) rank after every approaching one
+        rvx, rvy = st.v * cs - (st.ego_v * ec)[None], st.v * sn - (st.ego_v * es)[None]
+        receding = (rx * rvx + ry * rvy > 0).astype(jnp.float32)
+        # sort keys, all distinct: squared distance (+ 2 range^2 if receding; equal ones split by
+        # a relative 2^-20 per index, 8x float32's resolution), out of range last
+        key = materialize(jnp.where(
+            present, (d2 + 1e-6 + receding * 2.0 * rng * rng) * (1.0 + idx * 2.0 ** -20),
+            1e30 * (1.0 + idx)))
         # rank of every car by distance: M^2 compares; slot k then takes the car of rank k.
         # No sort, no argmin passes (slow reductions on XLA:CPU).
         rank = materialize(sum0([(key[j][None] < key).astype(jnp.int32)
