@@ -12,6 +12,7 @@ import jax
 import pytest
 
 from scn.errors import ScnError
+from scn.experiments import report as report_module
 from scn.experiments.report import load_inventory, write_report
 from scn.policies import ActionSpace, count_params, make_policy, save_policy
 
@@ -339,3 +340,15 @@ def test_missing_matplotlib_names_the_extra(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
     with pytest.raises(ScnError, match=r"scn\[report\]"):
         write_report(tmp_path, tmp_path / "out")
+
+
+def test_learned_structure_summary_leaves_out_negative_references():
+    def row(env, subject_mean, reference_mean):
+        return {"env_id": env, "algo": "ppo", "test": "SCN-L / Linear", "subject": "scn-16",
+                "subject_seeds": 1, "subject_mean": subject_mean, "reference": "linear",
+                "reference_seeds": 1, "reference_mean": reference_mean,
+                "percent": 100 * subject_mean / abs(reference_mean)}
+
+    text = report_module._section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0)])
+    assert "SCN-L achieves 50% of Linear (mean over 1 env(s) with a positive reference" in text
+    assert "| B |" in text  # the row itself stays in the table

@@ -870,10 +870,12 @@ def _section_structure(rows: list[dict]) -> str:
               _num(r["subject_mean"]), r["reference"], r["reference_seeds"],
               _num(r["reference_mean"]), _num(r["percent"])) for r in rows]
     summary = defaultdict(list)
-    for r in rows:
-        summary[(r["algo"], r["test"])].append(r["percent"])
+    for r in rows:  # a percentage of a negative reference has no meaning: left out
+        if r["reference_mean"] > 0:
+            summary[(r["algo"], r["test"])].append(r["percent"])
     lines = [f"- {algo}: {test.split(' / ')[0]} achieves {_num(metrics.mean_std(p).mean, 0)}% of "
-             f"{test.split(' / ')[1]} (mean over {metrics.mean_std(p).n} env(s))"
+             f"{test.split(' / ')[1]} (mean over {metrics.mean_std(p).n} env(s) with a positive "
+             "reference return)"
              for (algo, test), p in sorted(summary.items())]
     return ("## 6. Learned structure\n\nNoise-free test returns (mean over each seed's "
             "evaluation, then over seeds). SCN-L / SCN-N: SCN run with its linear / nonlinear "
