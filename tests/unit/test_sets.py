@@ -108,7 +108,9 @@ def test_locomotor_driving_atari_grids():
     drive = sets.driving(seeds=(1,))
     assert dims(drive)["env_id"] == ["scn/Merge-v0", "scn/UnprotectedLeftTurn-v0"]
     assert {c.backend for c in drive.cells if c.algo == "ppo"} == {"jax"}
-    assert {c.config.evaluator for c in drive.cells if c.algo == "es"} == {"jax"}
+    es_cfgs = {(c.config.evaluator, c.config.population) for c in drive.cells if c.algo == "es"}
+    assert es_cfgs == {("jax", 120)}
+    assert {c.config.ent_coef for c in drive.cells if c.algo == "ppo"} == {0.03}
     assert drive.cells[0].run_dir == "scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1"
     atari = sets.atari(ppo={"num_envs": 4})
     assert dims(atari)["seed"] == [0, 1, 2] and dims(atari)["total_timesteps"] == [10_000_000]

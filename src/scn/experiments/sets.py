@@ -50,6 +50,11 @@ DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 # (seed 1, SCN-16 / MLP-64) 62 / 10 without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
 DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10,
                         ent_coef=0.03)
+# ES on the driving envs: the paper's sigma and learning rate, inside XLA, and 120 members (60
+# pairs) per generation: every member plays one episode of random traffic, so the fitness is
+# noisy. Seed-2 evaluations with 60 / 120 members: merge SCN-16 9 / 134, left turn SCN-16
+# 47 / 71, MLP-64 37 / 50 (30 members: merge -48).
+DRIVING_ES = ESConfig(evaluator="jax", population=120)
 # the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
 ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
                                "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")
@@ -249,7 +254,7 @@ def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     """
     check_grid_options(budget, seeds, envs, algos, ALGOS, "driving")
     cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every,
-                 ppo_base=DRIVING_PPO, es_base=ESConfig(evaluator="jax"), ppo_backend="jax")
+                 ppo_base=DRIVING_PPO, es_base=DRIVING_ES, ppo_backend="jax")
     return Sweep("driving", cells, (), "SCN-16 vs MLP-64 on urban driving (paper set 6)")
 
 
