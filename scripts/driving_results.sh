@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The driving results in docs/results.md: SCN-16 vs MLP-64 with ES and PPO on both scenarios
-# (2M steps, seeds 1 and 2), each trained policy evaluated over 100 episodes
+# (2M steps, seeds 1, 2 and 3), each trained policy evaluated over 100 episodes
 # (docs/experiments/driving/eval100.csv), the training report, and the pictures in docs/driving/.
 set -euo pipefail
 OUT=${1:-runs/driving}
 SCN=${SCN:-.venv/bin/scn}
 PY=${PY:-.venv/bin/python}
-$SCN experiment run driving --budget 2000000 --seeds 1 2 --out "$OUT" --workers 2 --no-report
+$SCN experiment run driving --budget 2000000 --seeds 1 2 3 --out "$OUT" --workers 2 --no-report
 for run in "$OUT"/scn_*/*/*/seed-[0-9]; do
   [ -f "$run.eval100.json" ] || $SCN eval "$run" --episodes 100 --seed 1000 --json > "$run.eval100.json"
 done
