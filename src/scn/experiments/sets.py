@@ -44,7 +44,8 @@ LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"
 DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 # PPO on the driving envs (the paper gives no settings): 64 envs stepped inside XLA, batches of
 # 8192 steps; 16 minibatches x 10 epochs keep ppo2's number of gradient steps per sample in the
-# same range (with 4 x 4, PPO barely moved in 500k steps: measured, docs/results.md). An entropy
+# same range (4 minibatches x 4 epochs: Merge evaluation 138 instead of 233, docs/benchmarks.md;
+# they run 2.4x faster). An entropy
 # bonus of 0.03 keeps the Gaussian from settling on "brake" at the left-turn stop line (where
 # every braking action looks the same, so nothing pulls the mean back): left-turn evaluations
 # (seed 1, SCN-16 / MLP-64) 62 / 10 without it, 56 / 93 with 0.03, 77 / 40 with 0.1.

@@ -821,7 +821,7 @@ class DrivingEnv:
         key = materialize(jnp.where(
             present, (d2 + 1e-6 + receding * 2.0 * rng * rng) * (1.0 + idx * 2.0 ** -20),
             1e30 * (1.0 + idx)))
-        # rank of every car by distance: M^2 compares; slot k then takes the car of rank k.
+        # rank of every car by its key: M^2 compares; slot k then takes the car of rank k.
         # No sort, no argmin passes (slow reductions on XLA:CPU).
         rank = materialize(sum0([(key[j][None] < key).astype(jnp.int32)
                                  for j in range(m)]))  # [M, *batch]: cars nearer than each
