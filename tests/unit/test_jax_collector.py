@@ -38,6 +38,29 @@ def test_gymnasium_faces():
         vec.step(np.full((4, 1), np.nan, np.float32))
 
 
+def test_vector_env_reports_the_final_observation_of_finished_episodes():
+    vec = gym.make_vec(ENV, num_envs=4, vectorization_mode="vector_entry_point")
+    obs, _ = vec.reset(seed=1)
+    checked = 0
+    for _ in range(50):  # the toy env's obs[2] is t / 50: its 50th step truncates
+        prev = obs
+        obs, _, terminated, truncated, infos = vec.step(np.zeros((4, 1), np.float32))
+        done = terminated | truncated
+        if not done.any():
+            assert "final_obs" not in infos
+            continue
+        np.testing.assert_array_equal(infos["_final_obs"], done)
+        for i in range(4):
+            final = infos["final_obs"][i]
+            if not done[i]:
+                assert final is None
+                continue
+            assert final[2] == pytest.approx(prev[i][2] + 1 / 50) and obs[i][2] == 0.0
+            assert abs(final[0] - prev[i][0]) < 0.05  # one step on from the previous obs
+            checked += 1
+    assert checked >= 4  # every env finished at least once (goal or the 50-step limit)
+
+
 def test_ppo_jax_backend_runs_and_is_deterministic(tmp_path):
     run = RunSpec(ENV, "scn-16", 1, 4 * CFG.batch_size, "jax", checkpoint_every=1)
     a = train_ppo(run, CFG, str(tmp_path / "a"))

@@ -121,8 +121,12 @@ class JaxVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` copies advanced by one batched jitted step; finished envs reset in that step.
 
     Returned observations of finished envs are the first of their new episode (``SAME_STEP``
-    autoreset); ``infos`` holds the simulator's per-env flags (``crash``, ``goal``, ``truncated``,
-    ``progress``).
+    autoreset); ``infos`` holds the finished step's per-env flags (``crash``, ``goal``,
+    ``truncated``, ``progress``) and, in a step where some env finished, Gymnasium's
+    ``final_obs`` (object array: the last observation of each finished episode, None elsewhere)
+    with its mask ``_final_obs``. The final observations are recomputed by a second (plain)
+    batched step from the previous state, so a step where an env finishes costs about twice as
+    much; the in-XLA trainers never pay this.
     """
 
     metadata: ClassVar[dict] = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
@@ -142,6 +146,7 @@ class JaxVectorEnv(gym.vector.VectorEnv):
         self.dt = float(self.fenv.dt)
         self._reset = jax.jit(self.fenv.reset_batch)
         self._step = jax.jit(self.fenv.autoreset_step_batch)
+        self._final_obs = jax.jit(lambda state, actions: self.fenv.step_batch(state, actions)[1])
         self._key = None
         self.state = None
 
@@ -168,11 +173,18 @@ class JaxVectorEnv(gym.vector.VectorEnv):
         a = np.asarray(actions, np.float32).reshape(self.num_envs, self.fenv.act_size)
         if not np.all(np.isfinite(a)):
             raise ScnError(f"{self.env_id}: actions contain NaN or inf")
-        self.state, obs, reward, done, info = self._step(self.state, a, self._keys())
+        previous = self.state
+        self.state, obs, reward, done, info = self._step(previous, a, self._keys())
         obs, reward, done, info = jax.device_get((obs, reward, done, info))
+        infos, done = dict(info), done.astype(bool)
+        if done.any():  # the transition is a function of (state, actions): recompute it
+            last = np.asarray(self._final_obs(previous, a))
+            infos["final_obs"] = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                infos["final_obs"][i] = last[i]
+            infos["_final_obs"] = done
         truncated = info["truncated"].astype(bool)
-        terminated = done.astype(bool) & ~truncated
-        return obs, reward.astype(np.float64), terminated, truncated, dict(info)
+        return obs, reward.astype(np.float64), done & ~truncated, truncated, infos
 
 
 def make_gym_env(env_id: str, **kwargs: Any) -> JaxGymEnv:
