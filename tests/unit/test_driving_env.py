@@ -585,7 +585,8 @@ def _rollout(name: str, n: int):
 def test_full_throttle_crashes_often_and_does_not_solve_the_task(name):
     keys = jax.random.split(jax.random.key(21), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["full_throttle"](keys))
-    assert crash.mean() >= 0.35  # measured on 1024 episodes: 0.50 (left turn), 0.95 (merge)
+    # 1024 episodes (benchmarks/driving_reference_policies.py): 0.48 (left turn), 0.95 (merge)
+    assert crash.mean() >= 0.35
     assert ret.mean() < 50
     assert np.all((ret > 50) == goal)  # a return above 50 means the goal, without a crash
 
@@ -602,7 +603,8 @@ def test_waiting_forever_times_out_with_a_negative_return(name):
 def test_a_scripted_gap_policy_solves_most_episodes(name):
     keys = jax.random.split(jax.random.key(22), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["gap"](keys))
-    assert (ret > 50).mean() >= 0.7  # measured on 1024 episodes: 0.84 (left turn), 0.89 (merge)
+    # 1024 episodes (benchmarks/driving_reference_policies.py): 0.85 (left turn), 0.91 (merge)
+    assert (ret > 50).mean() >= 0.7
     assert np.all((ret > 50) == goal)
     assert crash.mean() <= 0.1
 

@@ -42,9 +42,8 @@ def test_normalize_and_jit():
 def test_host_in_place_stats_match_the_immutable_ones(shape, batch):
     """HostMeanStd (host loops, in place) gives RunningMeanStd's statistics and normalisation."""
     rng = np.random.default_rng(2)
-    start = RunningMeanStd(np.full(shape, 0.5), np.full(shape, 2.0), 3.0)
-    if shape == ():
-        start = RunningMeanStd(0.5, 2.0, 3.0)
+    start = (RunningMeanStd(0.5, 2.0, 3.0) if shape == () else
+             RunningMeanStd(np.full(shape, 0.5), np.full(shape, 2.0), 3.0))
     ref, host = start, HostMeanStd(start)
     for _ in range(200):
         x = rng.normal(1.0, 3.0, (batch, *shape))
