@@ -1,31 +1,68 @@
 """Where one PPO env step goes: simulator, host loop pieces, and the update's share.
 
 Run: taskset -c 0 .venv/bin/python benchmarks/ppo_step_breakdown.py [--policy mlp-64]
-Prints microseconds per env step for HalfCheetah-v5 with 1 env and the ppo2 defaults.
+Prints microseconds per env step for HalfCheetah-v5 with 1 env and the ppo2 defaults. The pieces
+are timed inside a rollout (a copy of ``ppo.collect`` with timers): the MuJoCo step between two
+host calls leaves the caches cold, so each piece costs several times its warm microbenchmark.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-import timeit
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from scn.policies import make_critic, make_policy
 from scn.trainers.collectors import make_host_envs
-from scn.trainers.common import linear_schedule
-from scn.trainers.ppo import HostAgent, PPOConfig, PPOState, collect, make_update
+from scn.trainers.host_kernels import Rollout
+from scn.trainers.ppo import HostAgent, PPOConfig, PPOState, collect, make_optimizer, make_update
 
 ENV = "HalfCheetah-v5"
+STEPS = 8192
 
 
-def per_call_us(fn, n: int = 5000) -> float:
-    fn()
-    return min(timeit.repeat(fn, number=n, repeat=3)) / n * 1e6
+def bare_simulator(envs, steps: int) -> float:
+    """Microseconds per ``env.step`` with uniform random actions and resets."""
+    env = envs.envs[0]
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape))
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return (time.perf_counter() - start) / steps * 1e6
+
+
+def timed_rollout(envs, agent, obs_n, steps: int) -> dict[str, float]:
+    """``ppo.collect``'s loop with timers; microseconds per step of each piece."""
+    clock = time.perf_counter
+    spent = {"sim": 0.0, "envs": 0.0, "agent": 0.0}
+    env = envs.envs[0]
+    raw_step = env.step
+
+    def sim_step(action):
+        start = clock()
+        out = raw_step(action)
+        spent["sim"] += clock() - start
+        return out
+
+    env.step = sim_step
+    r = Rollout.allocate(agent.policy, agent.draw_noise(steps, 1))
+    r.obs[0] = obs_n
+    agent.act(0, r)
+    for t in range(steps):
+        t0 = clock()
+        obs, reward, done, _ = envs.step(r.env_actions[t])
+        t1 = clock()
+        agent.step(t, r, obs, reward, done)
+        spent["envs"] += t1 - t0
+        spent["agent"] += clock() - t1
+    del env.step
+    spent["envs"] -= spent["sim"]
+    return {k: v / steps * 1e6 for k, v in spent.items()}
 
 
 def main() -> None:
@@ -40,44 +77,39 @@ def main() -> None:
               "critic": critic.init(jax.random.key(1), jnp.zeros((1, *policy.obs_shape)))}
     agent = HostAgent(policy, cfg, 1, 0)
     agent.set_params(params["policy"])
-    obs = envs.reset()
-    obs_n = agent.observe(obs)
-    low = np.asarray(policy.action.low, np.float32)
-    high = np.asarray(policy.action.high, np.float32)
-    action = np.zeros((1, policy.action.dim), np.float32)
-    done, reward = np.zeros(1, bool), np.ones(1)
-    noise = agent.draw_noise(1, 1)[0]
-    rows = {
-        "gym env.step (the bare simulator)": per_call_us(lambda: envs.envs[0].step(action[0])),
-        "host envs.step (env + bookkeeping)": per_call_us(lambda: envs.step(action)),
-        "numpy policy forward": per_call_us(lambda: agent._pi(obs_n, None)),
-        "agent.act (forward + sampling)": per_call_us(lambda: agent.act(obs_n, None, noise)),
-        "action clip": per_call_us(lambda: np.minimum(np.maximum(action, low), high)),
-        "obs normalisation (+ running stats)": per_call_us(lambda: agent.observe(obs)),
-        "reward scaling (+ running return std)": per_call_us(
-            lambda: agent.scale_reward(reward, done)),
-    }
+    obs_n = agent.observe(envs.reset())
+    collect(envs, agent, obs_n, 64)  # compile (or load) the host kernels
+    sim = bare_simulator(envs, STEPS)
+    pieces = timed_rollout(envs, agent, obs_n, STEPS)
     start = time.perf_counter()
-    batch, _, _ = collect(envs, agent, obs_n, 4096, low, high)
-    rows["whole host rollout loop"] = (time.perf_counter() - start) / 4096 * 1e6
-    optimizer = optax.chain(optax.clip_by_global_norm(0.5),
-                            optax.adam(linear_schedule(3e-4, 320, 100), eps=1e-5))
+    batch, _, _ = collect(envs, agent, obs_n, STEPS)
+    loop = (time.perf_counter() - start) / STEPS * 1e6
+
+    optimizer = make_optimizer(cfg, 100)
     update = make_update(policy, critic, cfg, optimizer)
     state = PPOState(params, optimizer.init(params), jax.random.key_data(jax.random.key(2)))
-    half = jax.tree.map(lambda x: x[:2048], batch._replace(last_obs=batch.last_obs))
+    half = jax.tree.map(lambda x: x[:cfg.num_steps], batch._replace(last_obs=batch.last_obs))
     state, m = update(state, half)
     jax.block_until_ready(m)
     start = time.perf_counter()
     for _ in range(3):
         state, m = update(state, half)
         jax.block_until_ready(m)
-    rows["jitted update, per env step"] = (time.perf_counter() - start) / 3 / 2048 * 1e6
+    upd = (time.perf_counter() - start) / 3 / cfg.num_steps * 1e6
+
+    rows = {
+        "bare simulator (random actions)": sim,
+        "in the rollout: gym env.step": pieces["sim"],
+        "in the rollout: GymnasiumEnvs bookkeeping": pieces["envs"],
+        "in the rollout: agent.step (one call)": pieces["agent"],
+        "whole host rollout loop (no timers)": loop,
+        "jitted update, per env step": upd,
+    }
     print(f"PPO on {ENV}, 1 env, policy {args.policy}: microseconds per env step")
     for name, us in rows.items():
-        print(f"  {name:<40} {us:7.1f}")
-    total = rows["whole host rollout loop"] + rows["jitted update, per env step"]
-    sim = rows["gym env.step (the bare simulator)"]
-    print(f"  {'=> PPO per env step':<40} {total:7.1f}  ({1e6 / total:.0f} steps/s, "
+        print(f"  {name:<44} {us:7.1f}")
+    total = loop + upd
+    print(f"  {'=> PPO per env step':<44} {total:7.1f}  ({1e6 / total:.0f} steps/s, "
           f"{sim / total:.0%} of the bare simulator's rate)")
 
 

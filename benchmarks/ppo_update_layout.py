@@ -1,10 +1,11 @@
-"""PPO update: Adam on the parameter tree (what ppo.py does) against Adam on one flat vector.
+"""PPO update: Adam on the parameter tree against Adam on one flat vector (what ppo.py does).
 
 Run: taskset -c 0 .venv/bin/python benchmarks/ppo_update_layout.py
 One jitted iteration of the ppo2 MuJoCo defaults (2048 samples, 32 minibatches x 10 epochs) on
 HalfCheetah-v5 sizes, mlp-64 with the 2x64 critic, random data; best of 5 calls after a warm-up.
-The flat variant ravels gradients and params for the optimizer and unravels its updates: fewer,
-larger XLA ops per minibatch step. docs/benchmarks.md records the result (not adopted).
+The flat variant (``optax.flatten``, in ``ppo.make_optimizer``) ravels gradients and params for
+the clip and Adam and unravels the updates: fewer, larger XLA ops per minibatch step.
+docs/benchmarks.md records the result.
 """
 
 from __future__ import annotations
@@ -16,25 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jax.flatten_util import ravel_pytree
 
 from scn.policies import make_critic, make_policy
 from scn.trainers.common import linear_schedule
-from scn.trainers.ppo import Batch, PPOConfig, PPOState, make_update
-
-
-class FlatAdam:
-    """An optax transformation's init/update applied to the raveled parameter vector."""
-
-    def __init__(self, inner: optax.GradientTransformation, unravel):
-        self.inner, self.unravel = inner, unravel
-
-    def init(self, params):
-        return self.inner.init(ravel_pytree(params)[0])
-
-    def update(self, grads, state, params):
-        updates, state = self.inner.update(ravel_pytree(grads)[0], state, ravel_pytree(params)[0])
-        return self.unravel(updates), state
+from scn.trainers.ppo import Batch, PPOConfig, PPOState, make_optimizer, make_update
 
 
 def best_ms(update, state, batch) -> float:
@@ -60,18 +46,18 @@ def main() -> None:
     f32 = lambda *shape: rng.standard_normal(shape).astype(np.float32)  # noqa: E731
     batch = Batch(f32(t, 1, 17), np.zeros((t, 1), np.float32), f32(t, 1, 6), f32(t, 1),
                   np.zeros((t, 1), np.float32), f32(1, 17))
-    adam = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+    tree = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
                        optax.adam(linear_schedule(cfg.learning_rate, 320, 100), eps=cfg.adam_eps))
+    flat = make_optimizer(cfg, 100)  # the same chain under optax.flatten
     key = jax.random.key_data(jax.random.key(2))
-    flat = FlatAdam(adam, ravel_pytree(params)[1])
-    tree_ms = best_ms(make_update(policy, critic, cfg, adam),
-                      PPOState(params, adam.init(params), key), batch)
+    tree_ms = best_ms(make_update(policy, critic, cfg, tree),
+                      PPOState(params, tree.init(params), key), batch)
     flat_ms = best_ms(make_update(policy, critic, cfg, flat),
                       PPOState(params, flat.init(params), key), batch)
     print("PPO update, one iteration (2048 samples, 320 minibatch steps), mlp-64:")
-    print(f"  Adam on the parameter tree (ppo.py): {tree_ms:6.1f} ms")
+    print(f"  Adam on the parameter tree:          {tree_ms:6.1f} ms")
     change = flat_ms / tree_ms - 1
-    print(f"  Adam on one flat vector:             {flat_ms:6.1f} ms  ({change:+.0%})")
+    print(f"  Adam on one flat vector (ppo.py):    {flat_ms:6.1f} ms  ({change:+.0%})")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,6 @@ in host loops alike: every operation below uses array methods common to both.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -68,55 +67,3 @@ class RunningMeanStd(NamedTuple):
         if mean.ndim == 0:  # scalar statistics stay Python floats (cheap per-step arithmetic)
             return RunningMeanStd(float(mean), float(var), float(d["count"]))
         return RunningMeanStd(mean, var, float(d["count"]))
-
-
-class HostMeanStd:
-    """``RunningMeanStd`` updated in place, for host loops that add a sample every env step.
-
-    The same statistics (Chan's merge, written as Welford's update for one sample) without
-    building new arrays: a host step's budget is a few microseconds, about one small numpy call
-    each. Scalar statistics (``shape == ()``) are Python floats.
-    """
-
-    def __init__(self, rms: RunningMeanStd):
-        self.scalar = np.ndim(rms.mean) == 0
-        self.count = float(rms.count)
-        if self.scalar:
-            self.mean, self.m2 = float(rms.mean), float(rms.var) * self.count
-        else:
-            self.mean = np.array(rms.mean, np.float64)
-            self.m2 = np.array(rms.var, np.float64) * self.count
-
-    @property
-    def var(self):
-        return self.m2 / self.count
-
-    def update(self, x: np.ndarray) -> None:
-        """Add a batch ``x: [N, *shape]``."""
-        n = x.shape[0]
-        total = self.count + n
-        if n == 1:
-            x0 = float(x[0]) if self.scalar else x[0]
-            delta = x0 - self.mean
-            self.mean += delta / total  # in place for arrays
-            self.m2 += delta * (x0 - self.mean)
-        else:
-            b_mean = x.mean(axis=0)
-            delta = b_mean - self.mean
-            b_m2 = ((x - b_mean) ** 2).sum(axis=0)
-            if self.scalar:
-                b_mean, delta, b_m2 = float(b_mean), float(delta), float(b_m2)
-            self.m2 += b_m2 + delta * delta * (self.count * n / total)
-            self.mean += delta * (n / total)
-        self.count = total
-
-    def normalize(self, x: np.ndarray, clip: float, epsilon: float = 1e-8) -> np.ndarray:
-        """``RunningMeanStd.normalize`` of the current statistics."""
-        std = math.sqrt(self.var + epsilon) if self.scalar else np.sqrt(self.var + epsilon)
-        z = (x - self.mean) / std
-        return np.minimum(np.maximum(z, -clip), clip)
-
-    def snapshot(self) -> RunningMeanStd:
-        """The current statistics as an immutable ``RunningMeanStd``."""
-        mean = self.mean if self.scalar else self.mean.copy()
-        return RunningMeanStd(mean, self.var, self.count)

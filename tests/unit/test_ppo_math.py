@@ -1,13 +1,17 @@
-"""GAE, the clipped PPO loss and the learning-rate schedule against hand-computed values."""
+"""GAE, the clipped PPO loss and the learning-rate schedule against hand-computed values;
+the optimizer state's checkpoint layout."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
+from flax import serialization
 
+from scn.errors import ScnError
 from scn.policies import ActionSpace, make_critic, make_policy
 from scn.trainers.common import explained_variance, gae, linear_schedule
-from scn.trainers.ppo import PPOConfig, ppo_loss
+from scn.trainers.ppo import PPOConfig, make_optimizer, ppo_loss, restore_layout
 
 
 def test_gae_hand_computed():
@@ -92,3 +96,19 @@ def test_explained_variance():
     assert float(explained_variance(target, target)) == 1.0
     assert float(explained_variance(jnp.zeros(4) + 2.5, target)) == pytest.approx(0.0)
     assert float(explained_variance(target, jnp.ones(4))) == 0.0
+
+
+
+def test_checkpoint_of_another_layout_is_refused():
+    """The optimizer state round-trips; one saved with the tree-layout Adam (scn before
+    optax.flatten) is refused instead of half-loaded."""
+    params = {"w": jnp.ones((3, 2)), "b": jnp.zeros(2)}
+    flat = make_optimizer(PPOConfig(), 10)
+    grads = jax.tree.map(jnp.ones_like, params)
+    _, stepped = flat.update(grads, flat.init(params), params)
+    restored = restore_layout(flat.init(params), serialization.to_state_dict(stepped), "ck")
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(stepped), strict=True):
+        np.testing.assert_array_equal(a, b)
+    tree = optax.chain(optax.clip_by_global_norm(0.5), optax.adam(1e-3))
+    with pytest.raises(ScnError, match="does not match this version's layout"):
+        restore_layout(flat.init(params), serialization.to_state_dict(tree.init(params)), "ck")

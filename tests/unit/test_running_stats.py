@@ -1,9 +1,8 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from scn.running_stats import HostMeanStd, RunningMeanStd
+from scn.running_stats import RunningMeanStd
 
 
 def test_matches_numpy_over_batches():
@@ -35,23 +34,3 @@ def test_normalize_and_jit():
     updated = jax.jit(lambda s, x: s.update(x))(jstats, jnp.ones((5, 1)))
     assert isinstance(updated, RunningMeanStd)
     np.testing.assert_allclose(updated.count, 15.0)
-
-
-@pytest.mark.parametrize("shape", [(3,), ()])
-@pytest.mark.parametrize("batch", [1, 4])
-def test_host_in_place_stats_match_the_immutable_ones(shape, batch):
-    """HostMeanStd (host loops, in place) gives RunningMeanStd's statistics and normalisation."""
-    rng = np.random.default_rng(2)
-    start = (RunningMeanStd(0.5, 2.0, 3.0) if shape == () else
-             RunningMeanStd(np.full(shape, 0.5), np.full(shape, 2.0), 3.0))
-    ref, host = start, HostMeanStd(start)
-    for _ in range(200):
-        x = rng.normal(1.0, 3.0, (batch, *shape))
-        ref = ref.update(x)
-        host.update(x)
-        np.testing.assert_allclose(host.normalize(x, 1.5), ref.normalize(x, 1.5), rtol=1e-9)
-    snap = host.snapshot()
-    np.testing.assert_allclose(snap.mean, ref.mean, rtol=1e-9)
-    np.testing.assert_allclose(snap.var, ref.var, rtol=1e-9)
-    assert snap.count == ref.count == 3.0 + 200 * batch
-    assert isinstance(snap.mean, float) == (shape == ())

@@ -61,7 +61,9 @@ class HostEnvs(ABC):
                                                   list[Episode]]:
         """``actions [N, ...]`` -> ``(obs [N, *obs], rewards [N], dones [N], episodes)``.
 
-        ``episodes`` are the episodes that ended with this step.
+        ``episodes`` are the episodes that ended with this step. The arrays may be reused by the
+        next call (copy what you keep); ``actions[i]`` may be kept (episode replay), so pass
+        rows that are not overwritten later.
         """
 
     def episode_time(self) -> np.ndarray:
@@ -99,6 +101,9 @@ class GymnasiumEnvs(HostEnvs):
         # Python lists: per-env scalar updates on them cost a tenth of numpy item access
         self._returns = [0.0] * num_envs
         self._lengths = [0] * num_envs
+        # step's outputs, reused by every step (allocating them costs more than the bookkeeping)
+        self._out = (np.empty((num_envs, *self._obs_shape)), np.zeros(num_envs),
+                     np.zeros(num_envs, bool))
 
     def _reset_one(self, i: int) -> np.ndarray:
         self._seeds[i] = int(self._rng.integers(2**31))
@@ -110,16 +115,17 @@ class GymnasiumEnvs(HostEnvs):
         return np.stack([self._reset_one(i) for i in range(self.num_envs)])
 
     def step(self, actions):
-        obs, rewards = np.empty((self.num_envs, *self._obs_shape)), np.zeros(self.num_envs)
-        dones, episodes = np.zeros(self.num_envs, bool), []
-        for i, (env, action) in enumerate(zip(self.envs, actions, strict=True)):
-            o, r, terminated, truncated, _ = env.step(action)
+        obs, rewards, dones = self._out
+        episodes = []
+        for i in range(self.num_envs):
+            action = actions[i]
+            o, r, terminated, truncated, _ = self.envs[i].step(action)
             self._actions[i].append(action)
             self._returns[i] += r
             self._lengths[i] += 1
             rewards[i] = r
-            if terminated or truncated:
-                dones[i] = True
+            dones[i] = done = terminated or truncated
+            if done:
                 episodes.append(Episode(i, float(self._returns[i]), self._lengths[i]))
                 o = self._reset_one(i)
             obs[i] = o

@@ -1,8 +1,8 @@
 """PPO (Schulman et al. 2017) with OpenAI Baselines ppo2's MuJoCo defaults (DESIGN section 4).
 
 Reads top to bottom: config, loss, the jitted update (GAE, then ``lax.scan`` over epochs and
-minibatches: one XLA call per iteration), host collection (numpy policy and critic, no jit per
-step), and the training loop with logging, checkpoints and resume.
+minibatches: one XLA call per iteration), host collection (one compiled call per env step,
+``scn.trainers.host_kernels``), and the training loop with logging, checkpoints and resume.
 
 Every policy spec gets the same separate 2x64 tanh critic, so comparisons vary the policy alone.
 Observations and rewards are normalised as Baselines' ``VecNormalize`` does; both running
@@ -27,9 +27,20 @@ from flax import serialization
 from scn.errors import ScnError
 from scn.experiments.runs import RunDir
 from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
-from scn.running_stats import HostMeanStd, RunningMeanStd
+from scn.running_stats import RunningMeanStd
 from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
 from scn.trainers.common import explained_variance, gae, linear_schedule
+from scn.trainers.host_kernels import (
+    HostMeanStd,
+    PackedPolicy,
+    Rollout,
+    host_act,
+    host_act_categorical,
+    host_observe,
+    host_settings,
+    host_step,
+    sample,
+)
 
 
 @dataclass(frozen=True)
@@ -141,6 +152,17 @@ def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
     return loss, metrics
 
 
+def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransformation:
+    """Grad-norm clip + Adam with the annealed step size, on the raveled parameter vector:
+    ``optax.flatten`` turns ~13 small leaves into one, 8% off the update at ppo2's sizes
+    (``benchmarks/ppo_update_layout.py``)."""
+    return optax.flatten(optax.chain(
+        optax.clip_by_global_norm(cfg.max_grad_norm),
+        optax.adam(linear_schedule(cfg.learning_rate, cfg.update_epochs * cfg.num_minibatches,
+                                   num_updates, cfg.anneal_lr), eps=cfg.adam_eps),
+    ))
+
+
 def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
     """The whole PPO update of one iteration as one jitted function ``(state, batch) -> ...``."""
     mb_size = cfg.batch_size // cfg.num_minibatches
@@ -182,10 +204,10 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
 
 # -- host collection ---------------------------------------------------------------------------
 class HostAgent:
-    """Per-step work on the host: normalise obs, numpy policy forward, sample, scale reward.
+    """Per-step work on the host: normalise obs, policy forward + sampling, scale reward.
 
-    Every step runs a handful of small numpy operations; this loop is what the simulator's step
-    rate is compared against (docs/benchmarks.md).
+    Each is one compiled call on preallocated arrays (``scn.trainers.host_kernels``); this loop
+    is what the simulator's step rate is compared against (docs/benchmarks.md).
     """
 
     def __init__(self, policy: Policy, cfg: PPOConfig, num_envs: int, seed: int):
@@ -194,6 +216,13 @@ class HostAgent:
         self._ret_stats = HostMeanStd(RunningMeanStd(0.0, 1.0, 1e-4))
         self.ret = np.zeros(num_envs)  # running discounted return, for reward scaling
         self.rng = np.random.default_rng(seed)
+        box = policy.action.kind == "box"
+        self.low = np.asarray(policy.action.low if box else (), np.float32)
+        self.high = np.asarray(policy.action.high if box else (), np.float32)
+        self._gaussian = policy.head == "gaussian"
+        self._fused = self._gaussian and not policy.spec.cnn  # one host_step call per step
+        self._settings = host_settings(cfg.gamma, cfg.clip_obs, cfg.clip_reward, cfg.norm_obs,
+                                       cfg.norm_reward)
 
     @property
     def obs_rms(self) -> RunningMeanStd:
@@ -204,47 +233,60 @@ class HostAgent:
         return self._ret_stats.snapshot()
 
     def set_params(self, policy_params) -> None:
-        self._pi = numpy_forward(self.policy, policy_params)
-        if self.policy.head == "gaussian":
-            self._std = np.exp(np.asarray(policy_params["params"]["log_std"], np.float32))
+        if self.policy.spec.cnn:  # a jitted JAX forward, then the sampling
+            self._packed, self._pi = None, numpy_forward(self.policy, policy_params)
+            self._std = (np.exp(np.asarray(policy_params["params"]["log_std"], np.float32))
+                         if self._gaussian else None)
+        else:
+            self._packed = PackedPolicy(self.policy, policy_params)
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
-        """Update the obs statistics with raw ``obs [N, *obs]``; return the normalised float32."""
+        """Add raw ``obs [N, *obs]`` to the obs statistics; returns it normalised (float32)."""
+        if self.cfg.norm_obs:
+            self._obs_stats.update(obs)
+        return self.normalize(obs)
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """``observe`` without adding ``obs`` to the statistics (a resumed run's first obs)."""
         if not self.cfg.norm_obs:
             return obs.astype(np.float32)
-        self._obs_stats.update(obs)
-        return self._obs_stats.normalize(obs, self.cfg.clip_obs).astype(np.float32)
+        return self._obs_stats.normalize(obs, self.cfg.clip_obs)
 
     def draw_noise(self, num_steps: int, num_envs: int) -> np.ndarray:
         """The sampling noise of a whole rollout in one call (one call per step costs more):
         standard normal ``[T, N, act]`` (Gaussian head) or uniform ``[T, N, 1]`` (categorical)."""
-        if self.policy.head == "gaussian":
+        if self._gaussian:
             return self.rng.standard_normal((num_steps, num_envs, self.policy.action.dim),
                                             np.float32)
         return self.rng.random((num_steps, num_envs, 1))
 
-    def act(self, obs_n: np.ndarray, times: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """Actions ``[N, act]`` (or ``[N]`` discrete) for normalised obs ``[N, *obs]`` and one
-        step of ``draw_noise``."""
-        out = self._pi(obs_n, times)
-        if self.policy.head == "gaussian":  # float32 throughout: mixed dtypes cost 2x per op
-            return out + self._std * noise
-        # inverse-CDF sampling from softmax(logits)
-        probs = np.exp(out - out.max(axis=-1, keepdims=True))
-        cdf = probs.cumsum(axis=-1)
-        return np.minimum((cdf < noise * cdf[:, -1:]).sum(axis=-1), out.shape[-1] - 1)
+    def act(self, t: int, r: Rollout) -> None:
+        """Sample the actions of step ``t`` from ``r.obs[t]``."""
+        packed = self._packed
+        if packed is None:
+            sample(self._pi(r.obs[t], r.times[t]), self._std, r.noise[t], r.actions[t],
+                   r.env_actions[t], self.low, self.high)
+        elif self._gaussian:
+            host_act(t, r.obs, r.times, r.noise, r.actions, r.env_actions, packed.flat,
+                     packed.layout, self.low, self.high)
+        else:
+            host_act_categorical(t, r.obs, r.times, r.noise, r.actions, packed.flat,
+                                 packed.layout)
 
-    def scale_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """Baselines VecNormalize: divide by the running std of the discounted return, clip."""
-        if not self.cfg.norm_reward:
-            return reward
-        self.ret = self.ret * self.cfg.gamma + reward
-        self._ret_stats.update(self.ret)
-        clip = self.cfg.clip_reward
-        scaled = np.minimum(np.maximum(reward / math.sqrt(self._ret_stats.var + 1e-8), -clip),
-                            clip)
-        self.ret[done] = 0.0
-        return scaled
+    def step(self, t: int, r: Rollout, obs: np.ndarray, reward: np.ndarray,
+             done: np.ndarray) -> None:
+        """After env step ``t``: record its scaled reward and done, add the new raw ``obs`` to
+        the statistics and store it normalised in ``r.obs[t + 1]``, and sample the actions of
+        step ``t + 1``: one compiled call for vector policies with a Gaussian head."""
+        if self._fused:
+            host_step(t, obs, reward, done, *r, self._obs_stats.buf, self._ret_stats.buf,
+                      self.ret, self._packed.flat, self._packed.layout, self.low, self.high,
+                      self._settings)
+            return
+        host_observe(t, obs, reward, done, r.obs, r.rewards, r.dones, self._obs_stats.buf,
+                     self._ret_stats.buf, self.ret, self._settings)
+        if t + 1 < len(r.actions):
+            self.act(t + 1, r)
 
     def state_dict(self) -> dict:
         return {"obs_rms": self.obs_rms.to_dict(), "ret_rms": self.ret_rms.to_dict(),
@@ -257,33 +299,24 @@ class HostAgent:
         self.rng.bit_generator.state = json.loads(d["rng"])
 
 
-def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int,
-            low: np.ndarray | None, high: np.ndarray | None):
+def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int):
     """Run ``num_steps`` steps of every env: ``(batch, next obs_n, [(t, episode), ...])``."""
-    n = envs.num_envs
-    obs_buf = np.zeros((num_steps, *obs_n.shape), np.float32)
-    times, rewards, dones = (np.zeros((num_steps, n), np.float32) for _ in range(3))
-    gaussian = agent.policy.head == "gaussian"
-    actions = np.zeros((num_steps, n, agent.policy.action.dim) if gaussian else (num_steps, n),
-                       np.float32 if gaussian else np.int32)
-    finished = []
+    r = Rollout.allocate(agent.policy, agent.draw_noise(num_steps, envs.num_envs))
+    r.obs[0] = obs_n
     needs_time = agent.policy.needs_time  # only the Locomotor Net reads t
-    noise = agent.draw_noise(num_steps, n)
+    if needs_time:
+        r.times[0] = envs.episode_time()
+    agent.act(0, r)
+    finished = []
     for t in range(num_steps):
-        obs_buf[t] = obs_n
+        obs, reward, done, episodes = envs.step(r.env_actions[t])
         if needs_time:
-            times[t] = envs.episode_time()
-        action = agent.act(obs_n, times[t], noise[t])
-        # the env gets the action clipped to its bounds; the buffer keeps the sample
-        env_action = action if low is None else np.minimum(np.maximum(action, low), high)
-        obs, reward, done, episodes = envs.step(env_action)
-        rewards[t], dones[t] = agent.scale_reward(reward, done), done
-        obs_n = agent.observe(obs)
-        actions[t] = action
+            r.times[t + 1] = envs.episode_time()
+        agent.step(t, r, obs, reward, done)
         if episodes:
             finished.extend((t, ep) for ep in episodes)
-    batch = Batch(obs_buf, times, actions, rewards, dones, obs_n)
-    return batch, obs_n, finished
+    batch = Batch(r.obs[:-1], r.times[:-1], r.actions, r.rewards, r.dones, r.obs[-1])
+    return batch, r.obs[-1], finished
 
 
 class HostCollector:
@@ -296,9 +329,6 @@ class HostCollector:
     def __init__(self, envs: HostEnvs, policy: Policy, cfg: PPOConfig, seed: int):
         self.envs, self.cfg = envs, cfg
         self.agent = HostAgent(policy, cfg, envs.num_envs, seed)
-        bounded = policy.action.kind == "box"
-        self.low = np.asarray(policy.action.low, np.float32) if bounded else None
-        self.high = np.asarray(policy.action.high, np.float32) if bounded else None
         self.obs_n = None
 
     def start(self) -> None:
@@ -312,7 +342,7 @@ class HostCollector:
     def collect(self, pi_params):
         self.agent.set_params(pi_params)
         batch, self.obs_n, finished = collect(self.envs, self.agent, self.obs_n,
-                                              self.cfg.num_steps, self.low, self.high)
+                                              self.cfg.num_steps)
         return batch, [(t, ep.ret, ep.length) for t, ep in finished]
 
     def state_dict(self) -> dict:
@@ -321,8 +351,7 @@ class HostCollector:
     def load_state_dict(self, d: dict) -> None:
         self.agent.load_state_dict(d["agent"])
         raw_obs = self.envs.load_state_dict(d["envs"])
-        self.obs_n = (self.agent.obs_rms.normalize(raw_obs, self.cfg.clip_obs) if
-                      self.cfg.norm_obs else raw_obs).astype(np.float32)
+        self.obs_n = self.agent.normalize(raw_obs)
 
     def close(self) -> None:
         self.envs.close()
@@ -402,15 +431,27 @@ def make_collector(run: RunSpec, cfg: PPOConfig):
     return HostCollector(envs, policy, cfg, run.seed + 1), policy
 
 
+def restore_layout(template, saved: dict, where) -> Any:
+    """``serialization.from_state_dict`` that refuses a state of another layout (a checkpoint
+    written by an scn version whose optimizer or networks differ) instead of half-loading it."""
+    shapes = lambda tree: [np.shape(x) for x in jax.tree.leaves(tree)]  # noqa: E731
+    try:
+        restored = serialization.from_state_dict(template, saved)
+        same = (jax.tree.structure(restored) == jax.tree.structure(template)
+                and shapes(restored) == shapes(template))
+    except (ValueError, KeyError, TypeError):
+        same = False
+    if not same:
+        raise ScnError(f"the trainer state in {where} does not match this version's layout "
+                       "(written by another scn version?); it cannot be resumed: start a new run")
+    return restored
+
+
 def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collector,
            checkpoint, progress):
     critic = make_critic(policy.obs_shape)
     num_updates = max(1, run.total_timesteps // cfg.batch_size)
-    optimizer = optax.chain(
-        optax.clip_by_global_norm(cfg.max_grad_norm),
-        optax.adam(linear_schedule(cfg.learning_rate, cfg.update_epochs * cfg.num_minibatches,
-                                   num_updates, cfg.anneal_lr), eps=cfg.adam_eps),
-    )
+    optimizer = make_optimizer(cfg, num_updates)
     key_policy, key_critic, key_update = jax.random.split(jax.random.key(run.seed), 3)
     dummy = jnp.zeros((1, *policy.obs_shape))
     params = {"policy": policy.init(key_policy), "critic": critic.init(key_critic, dummy)}
@@ -422,7 +463,7 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collect
         collector.start()
     else:
         ck = checkpoint["state"]
-        state = serialization.from_state_dict(state, ck["ppo"])
+        state = restore_layout(state, ck["ppo"], rundir.latest)
         collector.load_state_dict(ck)
         start_iter, timesteps, wall_before = ck["iteration"], checkpoint["timesteps"], ck["wall"]
     rundir.open_logs(checkpoint)
