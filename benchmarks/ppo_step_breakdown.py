@@ -13,27 +13,14 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from ppo_vs_sb3 import ENV, bare_simulator
 from scn.policies import make_critic, make_policy
 from scn.trainers.collectors import make_host_envs
 from scn.trainers.host_kernels import Rollout
 from scn.trainers.ppo import HostAgent, PPOConfig, PPOState, collect, make_optimizer, make_update
 
-ENV = "HalfCheetah-v5"
 STEPS = 8192
-
-
-def bare_simulator(envs, steps: int) -> float:
-    """Microseconds per ``env.step`` with uniform random actions and resets."""
-    env = envs.envs[0]
-    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape))
-    start = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    return (time.perf_counter() - start) / steps * 1e6
 
 
 def timed_rollout(envs, agent, obs_n, steps: int) -> dict[str, float]:
@@ -79,7 +66,7 @@ def main() -> None:
     agent.set_params(params["policy"])
     obs_n = agent.observe(envs.reset())
     collect(envs, agent, obs_n, 64)  # compile (or load) the host kernels
-    sim = bare_simulator(envs, STEPS)
+    sim = 1e6 / bare_simulator(STEPS)  # microseconds per step
     pieces = timed_rollout(envs, agent, obs_n, STEPS)
     start = time.perf_counter()
     batch, _, _ = collect(envs, agent, obs_n, STEPS)
