@@ -29,10 +29,8 @@ class RunningMeanStd(NamedTuple):
         return RunningMeanStd(np.zeros(shape, np.float64), np.ones(shape, np.float64), epsilon)
 
     def update(self, x) -> RunningMeanStd:
-        """Add a batch ``x: [N, *shape]``.
-
-        Written with few array operations: host rollouts call it once per env step.
-        """
+        """Add a batch ``x: [N, *shape]`` (the JAX collector calls it every env step, in XLA;
+        host loops keep ``scn.trainers.host_kernels.HostMeanStd`` in place instead)."""
         n = x.shape[0]
         if n == 1:
             b_mean, b_var = x[0], 0.0
