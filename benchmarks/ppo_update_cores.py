@@ -9,12 +9,12 @@ best of 5 calls after a warm-up; 16 minibatches (the driving set's 512 samples e
 from __future__ import annotations
 
 import os
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ppo_update_layout import best_ms
 from scn.policies import ActionSpace, make_critic, make_policy
 from scn.trainers.ppo import Batch, PPOConfig, PPOState, make_optimizer, make_update
 
@@ -40,15 +40,7 @@ def main() -> None:
             update = make_update(policy, critic, cfg, optimizer)
             state = PPOState(params, optimizer.init(params),
                              jax.random.key_data(jax.random.key(2)))
-            state, m = update(state, batch)
-            jax.block_until_ready(m)
-            best = float("inf")
-            for _ in range(5):
-                start = time.perf_counter()
-                state, m = update(state, batch)
-                jax.block_until_ready(m)
-                best = min(best, time.perf_counter() - start)
-            per_sample = best / (cfg.batch_size * EPOCHS) * 1e6
+            per_sample = best_ms(update, state, batch) * 1e3 / (cfg.batch_size * EPOCHS)
             print(f"  {spec:7} {minibatches:2} minibatches of {cfg.batch_size // minibatches:4}: "
                   f"{per_sample:.2f}")
 

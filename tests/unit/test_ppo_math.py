@@ -10,8 +10,8 @@ from flax import serialization
 
 from scn.errors import ScnError
 from scn.policies import ActionSpace, make_critic, make_policy
-from scn.trainers.common import explained_variance, gae, linear_schedule
-from scn.trainers.ppo import PPOConfig, make_optimizer, ppo_loss, restore_layout
+from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
+from scn.trainers.ppo import PPOConfig, make_optimizer, ppo_loss
 
 
 def test_gae_hand_computed():

@@ -45,9 +45,9 @@ DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 # PPO on the driving envs (the paper gives no settings): 64 envs stepped inside XLA, batches of
 # 8192 steps; 16 minibatches x 10 epochs keep ppo2's number of gradient steps per sample in the
 # same range (4 minibatches x 4 epochs: Merge evaluation 138 instead of 233, docs/benchmarks.md;
-# they run 2.4x faster). An entropy
-# bonus of 0.03 keeps the Gaussian from settling on "brake" at the left-turn stop line (where
-# every braking action looks the same, so nothing pulls the mean back): left-turn evaluations
+# they run 2.4x faster). An entropy bonus of 0.03 keeps the Gaussian from settling on "brake" at
+# the left-turn stop line (where every braking action looks the same, so nothing pulls the mean
+# back): left-turn evaluations
 # (seed 1, SCN-16 / MLP-64) 62 / 10 without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
 DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10,
                         ent_coef=0.03)

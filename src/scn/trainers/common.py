@@ -1,12 +1,19 @@
-"""Math shared by the trainers: GAE, the linear learning-rate schedule, explained variance.
+"""Shared by the trainers: GAE, the linear learning-rate schedule, explained variance, and the
+checkpointed-state restore that refuses another layout.
 
 Running mean / std lives in ``scn.running_stats`` (inference needs it too).
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from scn.errors import ScnError
 
 
 def gae(rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array,
@@ -55,3 +62,19 @@ def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
     """``1 - Var[target - pred] / Var[target]``; 0 when the target is constant."""
     var = jnp.var(target)
     return jnp.where(var == 0, 0.0, 1.0 - jnp.var(target - pred) / jnp.where(var == 0, 1.0, var))
+
+
+def restore_layout(template, saved: dict, where) -> Any:
+    """``serialization.from_state_dict`` that refuses a state of another layout (a checkpoint
+    written by an scn version whose optimizer or networks differ) instead of half-loading it."""
+    shapes = lambda tree: [np.shape(x) for x in jax.tree.leaves(tree)]  # noqa: E731
+    try:
+        restored = serialization.from_state_dict(template, saved)
+        same = (jax.tree.structure(restored) == jax.tree.structure(template)
+                and shapes(restored) == shapes(template))
+    except (ValueError, KeyError, TypeError):
+        same = False
+    if not same:
+        raise ScnError(f"the trainer state in {where} does not match this version's layout "
+                       "(written by another scn version?); it cannot be resumed: start a new run")
+    return restored

@@ -31,6 +31,7 @@ from scn.errors import ScnError
 from scn.experiments.runs import RunDir
 from scn.policies import make_policy
 from scn.running_stats import RunningMeanStd
+from scn.trainers.common import restore_layout
 
 
 def centered_ranks(x: np.ndarray) -> np.ndarray:
@@ -180,7 +181,7 @@ def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
     if checkpoint is not None:
         ck = checkpoint["state"]
         theta = np.asarray(ck["theta"], np.float32)
-        opt_state = serialization.from_state_dict(opt_state, ck["opt_state"])
+        opt_state = restore_layout(opt_state, ck["opt_state"], rundir.latest)
         stats = RunningMeanStd.from_dict(ck["obs_norm"])
         rng.bit_generator.state = json.loads(ck["rng"])
         generation, timesteps, wall_before = ck["generation"], checkpoint["timesteps"], ck["wall"]

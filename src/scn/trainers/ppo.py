@@ -29,7 +29,7 @@ from scn.experiments.runs import RunDir
 from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
 from scn.running_stats import RunningMeanStd
 from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
-from scn.trainers.common import explained_variance, gae, linear_schedule
+from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
 from scn.trainers.host_kernels import (
     HostMeanStd,
     PackedPolicy,
@@ -429,22 +429,6 @@ def make_collector(run: RunSpec, cfg: PPOConfig):
         envs.close()
         raise
     return HostCollector(envs, policy, cfg, run.seed + 1), policy
-
-
-def restore_layout(template, saved: dict, where) -> Any:
-    """``serialization.from_state_dict`` that refuses a state of another layout (a checkpoint
-    written by an scn version whose optimizer or networks differ) instead of half-loading it."""
-    shapes = lambda tree: [np.shape(x) for x in jax.tree.leaves(tree)]  # noqa: E731
-    try:
-        restored = serialization.from_state_dict(template, saved)
-        same = (jax.tree.structure(restored) == jax.tree.structure(template)
-                and shapes(restored) == shapes(template))
-    except (ValueError, KeyError, TypeError):
-        same = False
-    if not same:
-        raise ScnError(f"the trainer state in {where} does not match this version's layout "
-                       "(written by another scn version?); it cannot be resumed: start a new run")
-    return restored
 
 
 def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collector,
