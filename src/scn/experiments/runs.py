@@ -8,7 +8,7 @@ DIR/
   checkpoints/     latest.ckpt (every N iterations, atomic) and final.ckpt
   policy.scn       the trained policy (scn.policies.load_policy), written at the end
   summary.json     written last: average episodic reward, final reward (last 100), wall, SPS
-  events.*         TensorBoard
+  events.*         TensorBoard (scn.experiments.runs.EventLog)
 ```
 
 A directory that exists is never overwritten: ``resume=True`` continues it from its last checkpoint
@@ -24,6 +24,7 @@ import json
 import math
 import os
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,41 @@ def episode_stats(returns: list[float]) -> dict[str, float]:
         return {"average_episodic_reward": math.nan, "final_reward": math.nan}
     return {"average_episodic_reward": float(np.mean(returns)),
             "final_reward": float(np.mean(returns[-100:]))}
+
+
+class EventLog:
+    """TensorBoard scalars, written synchronously: one event per call, all its scalars in it.
+
+    tensorboardX's ``SummaryWriter`` sends every scalar through a multiprocessing queue to a writer
+    thread (~150 us a scalar here, against ~25 us for a whole event written in place), which was a
+    quarter of a driving PPO iteration at 100k steps/s. ``purge_step`` is TensorBoard's
+    convention for a resumed run: its events from that step on are dropped from view.
+    """
+
+    def __init__(self, directory: Path, purge_step: int | None = None):
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto import event_pb2, summary_pb2
+
+        self._event, self._summary = event_pb2.Event, summary_pb2.Summary
+        # File names carry the second and the host: a resumption within the same second as the
+        # run it continues gets a suffix instead of truncating that run's file.
+        taken = len(list(directory.glob(f"events.out.tfevents.{str(time.time())[:10]}.*")))
+        self._writer = EventsWriter(str(directory / "events"), f".{taken}" if taken else "")
+        if purge_step is not None:
+            self._writer.write_event(self._event(
+                step=purge_step, wall_time=time.time(),
+                session_log=event_pb2.SessionLog(status=event_pb2.SessionLog.START)))
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        value = [self._summary.Value(tag=k, simple_value=float(v)) for k, v in values.items()]
+        self._writer.write_event(self._event(step=int(step), wall_time=time.time(),
+                                             summary=self._summary(value=value)))
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
 
 
 class RunDir:
@@ -144,19 +180,23 @@ class RunDir:
         if self._files["progress.csv"].tell() > 0:
             with open(self.path / "progress.csv", newline="") as f:
                 self._progress_fields = next(csv.reader(f))
-        from tensorboardX import SummaryWriter
-
-        purge = None if checkpoint is None else int(checkpoint["timesteps"])
-        self.tb = SummaryWriter(str(self.path), purge_step=purge, flush_secs=30)
+        self.tb = EventLog(self.path, None if checkpoint is None else int(checkpoint["timesteps"]))
 
     def log_episodes(self, rows: list[tuple[int, float, int]]) -> None:
-        """``(global timesteps at episode end, return, length)`` per finished episode."""
+        """``(global timesteps at episode end, return, length)`` per finished episode.
+
+        episodes.csv gets every episode; TensorBoard the mean return and length of the batch (one
+        iteration's or generation's episodes), at the step of the last one.
+        """
+        if not rows:
+            return
         writer = csv.writer(self._files["episodes.csv"])
         for step, ret, length in rows:
             writer.writerow((step, repr(float(ret)), length))
-            self.tb.add_scalar("charts/episodic_return", ret, step)
-            self.tb.add_scalar("charts/episodic_length", length, step)
             self.episode_returns.append(float(ret))
+        steps, returns, lengths = zip(*rows, strict=True)
+        self.tb.scalars({"charts/episodic_return": np.mean(returns),
+                         "charts/episodic_length": np.mean(lengths)}, max(steps))
 
     def log_progress(self, row: dict[str, Any], scalars: dict[str, float], step: int) -> None:
         """One ``progress.csv`` row, and namespaced TensorBoard scalars (``losses/...``)."""
@@ -165,8 +205,8 @@ class RunDir:
             self._progress_fields = list(row)
             csv.writer(f).writerow(self._progress_fields)
         csv.writer(f).writerow([row.get(k, "") for k in self._progress_fields])
-        for k, v in scalars.items():
-            self.tb.add_scalar(k, v, step)
+        self.tb.scalars(scalars, step)
+        self.tb.flush()
         for fh in self._files.values():
             fh.flush()
 
