@@ -18,7 +18,15 @@ from ppo_vs_sb3 import ENV, bare_simulator
 from scn.policies import make_critic, make_policy
 from scn.trainers.collectors import make_host_envs
 from scn.trainers.host_kernels import Rollout
-from scn.trainers.ppo import HostAgent, PPOConfig, PPOState, collect, make_optimizer, make_update
+from scn.trainers.ppo import (
+    HostAgent,
+    PPOConfig,
+    PPOState,
+    collect,
+    epoch_permutations,
+    make_optimizer,
+    make_update,
+)
 
 STEPS = 8192
 
@@ -74,13 +82,14 @@ def main() -> None:
 
     optimizer = make_optimizer(cfg, 100)
     update = make_update(policy, critic, cfg, optimizer)
-    state = PPOState(params, optimizer.init(params), jax.random.key_data(jax.random.key(2)))
+    state = PPOState(params, optimizer.init(params))
     half = jax.tree.map(lambda x: x[:cfg.num_steps], batch._replace(last_obs=batch.last_obs))
-    state, m = update(state, half)
+    perms = epoch_permutations(cfg, 0, 0)
+    state, m = update(state, half, perms)
     jax.block_until_ready(m)
     start = time.perf_counter()
     for _ in range(3):
-        state, m = update(state, half)
+        state, m = update(state, half, perms)
         jax.block_until_ready(m)
     upd = (time.perf_counter() - start) / 3 / cfg.num_steps * 1e6
 

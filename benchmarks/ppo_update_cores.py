@@ -16,7 +16,14 @@ import numpy as np
 
 from ppo_update_layout import best_ms
 from scn.policies import ActionSpace, make_critic, make_policy
-from scn.trainers.ppo import Batch, PPOConfig, PPOState, make_optimizer, make_update
+from scn.trainers.ppo import (
+    Batch,
+    PPOConfig,
+    PPOState,
+    epoch_permutations,
+    make_optimizer,
+    make_update,
+)
 
 OBS, ENVS, STEPS, EPOCHS = 52, 64, 128, 2
 
@@ -38,9 +45,9 @@ def main() -> None:
                       "critic": critic.init(jax.random.key(1), jnp.zeros((1, OBS)))}
             optimizer = make_optimizer(cfg, 100)
             update = make_update(policy, critic, cfg, optimizer)
-            state = PPOState(params, optimizer.init(params),
-                             jax.random.key_data(jax.random.key(2)))
-            per_sample = best_ms(update, state, batch) * 1e3 / (cfg.batch_size * EPOCHS)
+            state = PPOState(params, optimizer.init(params))
+            per_sample = (best_ms(update, state, batch, epoch_permutations(cfg, 0, 0)) * 1e3
+                          / (cfg.batch_size * EPOCHS))
             print(f"  {spec:7} {minibatches:2} minibatches of {cfg.batch_size // minibatches:4}: "
                   f"{per_sample:.2f}")
 

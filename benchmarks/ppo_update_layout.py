@@ -20,16 +20,23 @@ import optax
 
 from scn.policies import make_critic, make_policy
 from scn.trainers.common import linear_schedule
-from scn.trainers.ppo import Batch, PPOConfig, PPOState, make_optimizer, make_update
+from scn.trainers.ppo import (
+    Batch,
+    PPOConfig,
+    PPOState,
+    epoch_permutations,
+    make_optimizer,
+    make_update,
+)
 
 
-def best_ms(update, state, batch) -> float:
-    state, m = update(state, batch)
+def best_ms(update, state, batch, permutations) -> float:
+    state, m = update(state, batch, permutations)
     jax.block_until_ready(m)
     best = float("inf")
     for _ in range(5):
         start = time.perf_counter()
-        state, m = update(state, batch)
+        state, m = update(state, batch, permutations)
         jax.block_until_ready(m)
         best = min(best, time.perf_counter() - start)
     return best * 1e3
@@ -49,11 +56,11 @@ def main() -> None:
     tree = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
                        optax.adam(linear_schedule(cfg.learning_rate, 320, 100), eps=cfg.adam_eps))
     flat = make_optimizer(cfg, 100)  # the same chain under optax.flatten
-    key = jax.random.key_data(jax.random.key(2))
-    tree_ms = best_ms(make_update(policy, critic, cfg, tree),
-                      PPOState(params, tree.init(params), key), batch)
-    flat_ms = best_ms(make_update(policy, critic, cfg, flat),
-                      PPOState(params, flat.init(params), key), batch)
+    perms = epoch_permutations(cfg, 0, 0)
+    tree_ms = best_ms(make_update(policy, critic, cfg, tree), PPOState(params, tree.init(params)),
+                      batch, perms)
+    flat_ms = best_ms(make_update(policy, critic, cfg, flat), PPOState(params, flat.init(params)),
+                      batch, perms)
     print("PPO update, one iteration (2048 samples, 320 minibatch steps), mlp-64:")
     print(f"  Adam on the parameter tree:          {tree_ms:6.1f} ms")
     change = flat_ms / tree_ms - 1

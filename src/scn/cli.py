@@ -6,6 +6,7 @@ Every user-facing error is a ``ScnError``: one line on stderr, exit code 2, no t
 from __future__ import annotations
 
 import json
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -568,8 +569,23 @@ Command = (
 )
 
 
+def enable_compilation_cache() -> None:
+    """JAX's persistent compilation cache, in ``$XDG_CACHE_HOME/scn/jax`` (``~/.cache/scn/jax``),
+    at most 2 GiB: a run repeating another's shapes (the next seed, a resumption) skips the
+    compilations, ~10 s of a 2M-step driving PPO run. ``JAX_COMPILATION_CACHE_DIR`` picks another
+    directory; ``SCN_COMPILATION_CACHE=0`` turns it off."""
+    import jax
+
+    if os.environ.get("SCN_COMPILATION_CACHE", "1") == "0" or jax.config.jax_compilation_cache_dir:
+        return
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    jax.config.update("jax_compilation_cache_dir", str(root / "scn" / "jax"))
+    jax.config.update("jax_compilation_cache_max_size", 2 << 30)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``scn`` console script."""
+    enable_compilation_cache()
     try:
         cmd = tyro.cli(Command, args=argv, prog="scn",
                        description="Structured Control Nets: policies, trainers, experiments.")

@@ -118,7 +118,6 @@ class Batch(NamedTuple):
 class PPOState(NamedTuple):
     params: dict  # {"policy": ..., "critic": ...}
     opt_state: Any
-    key: jax.Array  # raw uint32 key data (serialisable)
 
 
 # -- loss and update (pure, jitted) ------------------------------------------------------------
@@ -163,8 +162,22 @@ def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransforma
     ))
 
 
+def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
+    """``[update_epochs, batch_size]`` int32: the sample order of each epoch of one iteration.
+
+    Drawn on the host, from ``(seed, iteration)`` alone, so a resumed run draws the same ones:
+    ``jax.random.permutation`` sorts random keys twice, and XLA:CPU's sort of 8192 keys took 2.2 ms
+    here (numpy's shuffle 0.12 ms), 14% of a 2-epoch driving update.
+    """
+    rng = np.random.default_rng([seed, iteration])
+    return np.stack([rng.permutation(cfg.batch_size).astype(np.int32)
+                     for _ in range(cfg.update_epochs)])
+
+
 def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
-    """The whole PPO update of one iteration as one jitted function ``(state, batch) -> ...``."""
+    """The whole PPO update of one iteration as one jitted function
+    ``(state, batch, permutations) -> (state, metrics)``, ``permutations`` from
+    ``epoch_permutations``."""
     mb_size = cfg.batch_size // cfg.num_minibatches
     grad_fn = jax.grad(ppo_loss, has_aux=True)
 
@@ -174,14 +187,13 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), metrics
 
-    def epoch(carry, key, data):
-        perm = jax.random.permutation(key, cfg.batch_size)
+    def epoch(carry, perm, data):
         mbs = jax.tree.map(lambda x: x[perm].reshape(cfg.num_minibatches, mb_size, *x.shape[1:]),
                            data)
         return jax.lax.scan(minibatch_step, carry, mbs)
 
     @jax.jit
-    def update(state: PPOState, batch: Batch):
+    def update(state: PPOState, batch: Batch, permutations: jax.Array):
         pi_params, v_params = state.params["policy"], state.params["critic"]
         values = critic.apply(v_params, batch.obs)
         last_value = critic.apply(v_params, batch.last_obs)
@@ -192,12 +204,11 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
         data = {"obs": flat(batch.obs), "times": flat(batch.times),
                 "actions": flat(batch.actions), "logp": flat(logp), "values": flat(values),
                 "advantages": flat(advantages), "returns": flat(returns)}
-        keys = jax.random.split(jax.random.wrap_key_data(state.key), cfg.update_epochs + 1)
         (params, opt_state), metrics = jax.lax.scan(
-            lambda c, k: epoch(c, k, data), (state.params, state.opt_state), keys[1:])
+            lambda c, perm: epoch(c, perm, data), (state.params, state.opt_state), permutations)
         metrics = jax.tree.map(jnp.mean, metrics)
         metrics["losses/explained_variance"] = explained_variance(values, returns)
-        return PPOState(params, opt_state, jax.random.key_data(keys[0])), metrics
+        return PPOState(params, opt_state), metrics
 
     return update
 
@@ -436,10 +447,15 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collect
     critic = make_critic(policy.obs_shape)
     num_updates = max(1, run.total_timesteps // cfg.batch_size)
     optimizer = make_optimizer(cfg, num_updates)
-    key_policy, key_critic, key_update = jax.random.split(jax.random.key(run.seed), 3)
-    dummy = jnp.zeros((1, *policy.obs_shape))
-    params = {"policy": policy.init(key_policy), "critic": critic.init(key_critic, dummy)}
-    state = PPOState(params, optimizer.init(params), jax.random.key_data(key_update))
+
+    @jax.jit  # one compilation instead of one per initializer and eager op
+    def init(key):
+        key_policy, key_critic = jax.random.split(key)
+        params = {"policy": policy.init(key_policy),
+                  "critic": critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))}
+        return PPOState(params, optimizer.init(params))
+
+    state = init(jax.random.key(run.seed))
     update = make_update(policy, critic, cfg, optimizer)
 
     start_iter, timesteps, wall_before = 0, 0, 0.0
@@ -462,7 +478,7 @@ def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collect
     for iteration in range(start_iter, num_updates):
         it_start = time.perf_counter()
         batch, finished = collector.collect(state.params["policy"])
-        state, metrics = update(state, batch)
+        state, metrics = update(state, batch, epoch_permutations(cfg, run.seed, iteration))
         metrics = jax.device_get(metrics)
         if not all(math.isfinite(float(v)) for v in metrics.values()):
             raise ScnError(
