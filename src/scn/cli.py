@@ -159,8 +159,6 @@ class TrainCmd:
 
         spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
                        self.checkpoint_every)
-        if self.algo == "ppo" and self.ppo.devices > 1:
-            cpu_devices(self.ppo.devices)
         out = self.out_dir()
         with progress_bar(self.progress) as report:
             if self.algo == "ppo":
@@ -583,14 +581,6 @@ def enable_compilation_cache() -> None:
     root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     jax.config.update("jax_compilation_cache_dir", str(root / "scn" / "jax"))
     jax.config.update("jax_compilation_cache_max_size", 2 << 30)
-
-
-def cpu_devices(n: int) -> None:
-    """Ask XLA:CPU for ``n`` devices (one per core for ``--ppo.devices``); works until JAX's
-    backend starts, which no command has done before its ``run``."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,6 +1,5 @@
-"""Shared by the trainers: GAE, the linear learning-rate schedule, explained variance, the
-device mesh of data-parallel training, and the checkpointed-state restore that refuses another
-layout.
+"""Shared by the trainers: GAE, the linear learning-rate schedule, explained variance, and the
+checkpointed-state restore that refuses another layout.
 
 Running mean / std lives in ``scn.running_stats`` (inference needs it too).
 """
@@ -13,34 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import serialization
-from jax.sharding import Mesh
 
 from scn.errors import ScnError
-
-DATA = "data"
-"""The mesh axis data-parallel training splits its envs and minibatches across."""
-
-
-def data_mesh(devices: int) -> Mesh:
-    """The first ``devices`` XLA devices as a one-axis mesh (``DATA``)."""
-    have = jax.devices()
-    if devices > len(have):
-        raise ScnError(f"--ppo.devices {devices}: JAX has {len(have)} {have[0].platform} "
-                       f"device(s); on CPU set XLA_FLAGS=--xla_force_host_platform_device_count="
-                       f"{devices} before JAX starts (scn train does)")
-    return Mesh(np.array(have[:devices]), (DATA,))
-
-
-def moments(x: jax.Array, axis: int | None = None, axis_name: str | None = None):
-    """Mean and population variance of ``x`` over ``axis`` (all elements when None), and over
-    the equal-sized shards of ``axis_name`` when given (inside ``shard_map``); two-pass."""
-    mean = x.mean(axis)
-    if axis_name is not None:
-        mean = jax.lax.pmean(mean, axis_name)
-    var = ((x - mean) ** 2).mean(axis)
-    if axis_name is not None:
-        var = jax.lax.pmean(var, axis_name)
-    return mean, var
 
 
 def gae(rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array,
@@ -85,12 +58,10 @@ def linear_schedule(initial: float, steps_per_update: int, num_updates: int, ann
     return schedule
 
 
-def explained_variance(pred: jax.Array, target: jax.Array,
-                       axis_name: str | None = None) -> jax.Array:
+def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
     """``1 - Var[target - pred] / Var[target]``; 0 when the target is constant."""
-    var, residual = moments(target, axis_name=axis_name)[1], moments(target - pred,
-                                                                     axis_name=axis_name)[1]
-    return jnp.where(var == 0, 0.0, 1.0 - residual / jnp.where(var == 0, 1.0, var))
+    var = jnp.var(target)
+    return jnp.where(var == 0, 0.0, 1.0 - jnp.var(target - pred) / jnp.where(var == 0, 1.0, var))
 
 
 def restore_layout(template, saved: dict, where) -> Any:

@@ -18,12 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import serialization
-from jax.sharding import NamedSharding
-from jax.sharding import PartitionSpec as P
 
 from scn.envs import make_jax_env
 from scn.running_stats import RunningMeanStd
-from scn.trainers.common import DATA, data_mesh, moments
 
 
 def _is_key(x) -> bool:
@@ -55,44 +52,34 @@ class Carry(NamedTuple):
 
 
 class JaxCollector:
-    """The PPO collector for a JAX-native env (same role as ``ppo.collect`` + ``HostAgent``).
-
-    Data parallel like the update: each of ``cfg.devices`` devices steps its share of the envs;
-    the observation and return statistics are updated with the moments of all of them.
-    """
+    """The PPO collector for a JAX-native env (same role as ``ppo.collect`` + ``HostAgent``)."""
 
     def __init__(self, env, policy, cfg, seed: int):
         """``env``: a functional env (``scn.envs.make_jax_env``); ``cfg``: a ``PPOConfig``."""
-        from scn.trainers.ppo import Batch, batch_specs
+        from scn.trainers.ppo import Batch
 
         self.env = env
         self.policy, self.cfg, n = policy, cfg, cfg.num_envs
-        share = n // cfg.devices
         low, high = np.float32(env.action_low), np.float32(env.action_high)
         clip_obs, clip_r = cfg.clip_obs, cfg.clip_reward
-
-        def merged(rms: RunningMeanStd, x) -> RunningMeanStd:  # x: this device's [share, ...]
-            return rms.merge(RunningMeanStd(*moments(x, 0, DATA), n))
 
         def observe(obs_rms, obs):
             if not cfg.norm_obs:
                 return obs_rms, obs
-            obs_rms = merged(obs_rms, obs)
+            obs_rms = obs_rms.update(obs)
             return obs_rms, obs_rms.normalize(obs, clip_obs).astype(jnp.float32)
 
         def step(pi_params, c: Carry, _):
             key, k_act, k_env = jax.random.split(c.key, 3)
-            here = jax.lax.axis_index(DATA)
-            k_act, k_env = jax.random.fold_in(k_act, here), jax.random.fold_in(k_env, here)
             times = (c.env_state.t * env.dt).astype(jnp.float32)
             action = policy.dist(pi_params, c.obs_n, times).sample(k_act)
             env_state, obs, reward, done, _ = env.autoreset_step_batch(
-                c.env_state, jnp.clip(action, low, high), jax.random.split(k_env, share))
+                c.env_state, jnp.clip(action, low, high), jax.random.split(k_env, n))
             ep_return, ep_length = c.ep_return + reward, c.ep_length + 1
             ret, ret_rms, scaled = c.ret, c.ret_rms, reward
             if cfg.norm_reward:
                 ret = ret * cfg.gamma + reward
-                ret_rms = merged(ret_rms, ret)
+                ret_rms = ret_rms.update(ret)
                 scaled = jnp.clip(reward / jnp.sqrt(ret_rms.var + 1e-8), -clip_r, clip_r)
                 ret = ret * (1.0 - done)
             obs_rms, obs_n = observe(c.obs_rms, obs)
@@ -102,6 +89,7 @@ class JaxCollector:
                       key)
             return c, out
 
+        @jax.jit
         def collect(pi_params, c: Carry):
             c, (obs, times, actions, rewards, dones, ep_ret, ep_len) = jax.lax.scan(
                 lambda c, x: step(pi_params, c, x), c, None, length=cfg.num_steps)
@@ -110,22 +98,14 @@ class JaxCollector:
 
         def init(seed):
             key_env, key = jax.random.split(jax.random.key(seed))
-            keys = jax.random.split(key_env, n).reshape(cfg.devices, share)
-            env_state, obs = env.reset_batch(keys[jax.lax.axis_index(DATA)])
+            env_state, obs = env.reset_batch(jax.random.split(key_env, n))
             obs_rms, obs_n = observe(RunningMeanStd(jnp.zeros(env.obs_size), jnp.ones(
                 env.obs_size), jnp.float32(1e-4)), obs)
-            zeros = jnp.zeros(share)
             return Carry(env_state, obs_n, obs_rms, RunningMeanStd(jnp.float32(0.0), jnp.float32(
-                1.0), jnp.float32(1e-4)), zeros, zeros, jnp.zeros(share, jnp.int32), key)
+                1.0), jnp.float32(1e-4)), jnp.zeros(n), jnp.zeros(n), jnp.zeros(n, jnp.int32), key)
 
-        mesh, envs = data_mesh(cfg.devices), P(DATA)
-        specs = Carry(envs, envs, P(), P(), envs, envs, envs, P())
-        self._collect = jax.jit(jax.shard_map(
-            collect, mesh=mesh, in_specs=(P(), specs),
-            out_specs=(specs, batch_specs(), (P(None, DATA),) * 3)))
-        self._shardings = jax.tree.map(lambda spec: NamedSharding(mesh, spec), specs,
-                                       is_leaf=lambda x: isinstance(x, P))
-        self.carry = jax.jit(jax.shard_map(init, mesh=mesh, in_specs=P(), out_specs=specs))(seed)
+        self._collect = collect
+        self.carry = jax.jit(init)(seed)
 
     @property
     def obs_rms(self) -> RunningMeanStd:
@@ -152,7 +132,7 @@ class JaxCollector:
 
     def load_state_dict(self, d: dict) -> None:
         host = serialization.from_state_dict(to_host(self.carry), d["carry"])
-        self.carry = jax.device_put(from_host(self.carry, host), self._shardings)
+        self.carry = from_host(self.carry, host)
 
 
 class JaxEvaluator:

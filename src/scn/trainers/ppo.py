@@ -23,22 +23,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import serialization
-from jax.sharding import PartitionSpec as P
 
 from scn.errors import ScnError
 from scn.experiments.runs import RunDir
 from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
 from scn.running_stats import RunningMeanStd
 from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
-from scn.trainers.common import (
-    DATA,
-    data_mesh,
-    explained_variance,
-    gae,
-    linear_schedule,
-    moments,
-    restore_layout,
-)
+from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
 from scn.trainers.host_kernels import (
     HostMeanStd,
     PackedPolicy,
@@ -94,9 +85,6 @@ class PPOConfig:
     """Clip normalised observations to +-clip_obs."""
     clip_reward: float = 10.0
     """Clip scaled rewards to +-clip_reward."""
-    devices: int = 1
-    """XLA devices to split the envs and every minibatch across (data parallel: gradients and
-    statistics are averaged over them). On CPU each is a core, which ``scn train`` creates."""
 
     @property
     def batch_size(self) -> int:
@@ -108,10 +96,6 @@ class PPOConfig:
         if self.num_minibatches < 1 or self.batch_size % self.num_minibatches:
             raise ScnError(f"--num-minibatches ({self.num_minibatches}) must divide num_envs x "
                            f"num_steps ({self.batch_size})")
-        if self.devices < 1 or self.num_envs % self.devices or (
-                self.batch_size // self.num_minibatches) % self.devices:
-            raise ScnError(f"--devices ({self.devices}) must divide --num-envs ({self.num_envs}) "
-                           f"and the minibatch size ({self.batch_size // self.num_minibatches})")
         if not self.learning_rate > 0:
             raise ScnError(f"--learning-rate must be positive, got {self.learning_rate}")
 
@@ -137,20 +121,15 @@ class PPOState(NamedTuple):
 
 
 # -- loss and update (pure, jitted) ------------------------------------------------------------
-def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig,
-             axis_name: str | None = None):
-    """Clipped surrogate + clipped value loss - entropy bonus, Baselines ppo2 (paper eq. 7).
-
-    Inside ``shard_map`` ``mb`` is this device's share and ``axis_name`` the mesh axis: the
-    advantages are normalised with the whole minibatch's mean and std."""
+def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
+    """Clipped surrogate + clipped value loss - entropy bonus, Baselines ppo2 (paper eq. 7)."""
     dist = policy.dist(params["policy"], mb["obs"], mb["times"])
     logp = dist.log_prob(mb["actions"])
     log_ratio = logp - mb["logp"]
     ratio = jnp.exp(log_ratio)
     adv = mb["advantages"]
     if cfg.norm_adv:
-        mean, var = moments(adv, axis_name=axis_name)
-        adv = (adv - mean) / (jnp.sqrt(var) + 1e-8)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     pg_loss = jnp.maximum(-adv * ratio,
                           -adv * jnp.clip(ratio, 1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
     value = critic.apply(params["critic"], mb["obs"])
@@ -184,50 +163,36 @@ def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransforma
 
 
 def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
-    """``[devices, update_epochs, batch_size / devices]`` int32: the order in which each device
-    visits its share of the samples in each epoch of one iteration.
+    """``[update_epochs, batch_size]`` int32: the sample order of each epoch of one iteration.
 
     Drawn on the host, from ``(seed, iteration)`` alone, so a resumed run draws the same ones:
     ``jax.random.permutation`` sorts random keys twice, and XLA:CPU's sort of 8192 keys took 2.2 ms
     here (numpy's shuffle 0.12 ms), 14% of a 2-epoch driving update.
     """
     rng = np.random.default_rng([seed, iteration])
-    share = cfg.batch_size // cfg.devices
-    return np.stack([[rng.permutation(share).astype(np.int32) for _ in range(cfg.update_epochs)]
-                     for _ in range(cfg.devices)])
-
-
-def batch_specs() -> Batch:
-    """How a ``Batch`` is split across the data-parallel devices: along its env axis."""
-    env_axis = P(None, DATA)
-    return Batch(env_axis, env_axis, env_axis, env_axis, env_axis, P(DATA))
+    return np.stack([rng.permutation(cfg.batch_size).astype(np.int32)
+                     for _ in range(cfg.update_epochs)])
 
 
 def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
     """The whole PPO update of one iteration as one jitted function
     ``(state, batch, permutations) -> (state, metrics)``, ``permutations`` from
-    ``epoch_permutations``.
-
-    Data parallel over ``cfg.devices`` (``shard_map``; one device is the same program): each
-    device computes GAE for its envs and the gradient of its share of every minibatch; the
-    gradients are averaged, so every device applies the same Adam step to the same parameters.
-    """
-    share = cfg.batch_size // cfg.devices
-    mb_share = share // cfg.num_minibatches
+    ``epoch_permutations``."""
+    mb_size = cfg.batch_size // cfg.num_minibatches
     grad_fn = jax.grad(ppo_loss, has_aux=True)
 
     def minibatch_step(carry, mb):
         params, opt_state = carry
-        grads, metrics = grad_fn(params, mb, policy, critic, cfg, DATA)
-        grads = jax.lax.pmean(grads, DATA)
+        grads, metrics = grad_fn(params, mb, policy, critic, cfg)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), metrics
 
     def epoch(carry, perm, data):
-        mbs = jax.tree.map(
-            lambda x: x[perm].reshape(cfg.num_minibatches, mb_share, *x.shape[1:]), data)
+        mbs = jax.tree.map(lambda x: x[perm].reshape(cfg.num_minibatches, mb_size, *x.shape[1:]),
+                           data)
         return jax.lax.scan(minibatch_step, carry, mbs)
 
+    @jax.jit
     def update(state: PPOState, batch: Batch, permutations: jax.Array):
         pi_params, v_params = state.params["policy"], state.params["critic"]
         values = critic.apply(v_params, batch.obs)
@@ -235,19 +200,17 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
         logp = policy.dist(pi_params, batch.obs, batch.times).log_prob(batch.actions)
         advantages, returns = gae(batch.rewards, values, batch.dones, last_value, cfg.gamma,
                                   cfg.gae_lambda)
-        flat = lambda x: x.reshape(share, *x.shape[2:])  # noqa: E731
+        flat = lambda x: x.reshape(cfg.batch_size, *x.shape[2:])  # noqa: E731
         data = {"obs": flat(batch.obs), "times": flat(batch.times),
                 "actions": flat(batch.actions), "logp": flat(logp), "values": flat(values),
                 "advantages": flat(advantages), "returns": flat(returns)}
         (params, opt_state), metrics = jax.lax.scan(
-            lambda c, perm: epoch(c, perm, data), (state.params, state.opt_state),
-            permutations[0])
-        metrics = jax.lax.pmean(jax.tree.map(jnp.mean, metrics), DATA)
-        metrics["losses/explained_variance"] = explained_variance(values, returns, DATA)
+            lambda c, perm: epoch(c, perm, data), (state.params, state.opt_state), permutations)
+        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics["losses/explained_variance"] = explained_variance(values, returns)
         return PPOState(params, opt_state), metrics
 
-    return jax.jit(jax.shard_map(update, mesh=data_mesh(cfg.devices),
-                                 in_specs=(P(), batch_specs(), P(DATA)), out_specs=(P(), P())))
+    return update
 
 
 # -- host collection ---------------------------------------------------------------------------
