@@ -42,15 +42,17 @@ MUJOCO_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "A
 LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                     "Humanoid-v5")
 DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
-# PPO on the driving envs (the paper gives no settings): 64 envs stepped inside XLA, batches of
-# 8192 steps; 16 minibatches x 10 epochs keep ppo2's number of gradient steps per sample in the
-# same range (4 minibatches x 4 epochs: Merge evaluation 138 instead of 233, docs/benchmarks.md;
-# they run 2.4x faster). An entropy bonus of 0.03 keeps the Gaussian from settling on "brake" at
-# the left-turn stop line (where every braking action looks the same, so nothing pulls the mean
-# back): left-turn evaluations
-# (seed 1, SCN-16 / MLP-64) 62 / 10 without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
-DRIVING_PPO = PPOConfig(num_envs=64, num_steps=128, num_minibatches=16, update_epochs=10,
-                        ent_coef=0.03)
+# PPO on the driving envs (the paper gives no settings): 256 envs stepped inside XLA, 32 steps
+# each, 4 minibatches x 4 epochs with a learning rate of 2e-3 (ppo2: 3e-4). These solve both
+# scenarios with SCN-16 and MLP-64 on seeds 1-3 (docs/results.md) at 4x the speed of the
+# settings before them (64 envs x 128 steps, 16 minibatches x 10 epochs, 3e-4;
+# docs/benchmarks.md); with 3e-4, 4 x 4 epochs fall short on the left turn (seeds 1, 2: SCN-16
+# 53 / 31). An entropy bonus of 0.03 keeps the Gaussian from settling on "brake" at the
+# left-turn stop line (where every braking action looks the same, so nothing pulls the mean
+# back): with the settings before, left-turn evaluations (seed 1, SCN-16 / MLP-64) 62 / 10
+# without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
+DRIVING_PPO = PPOConfig(num_envs=256, num_steps=32, num_minibatches=4, update_epochs=4,
+                        learning_rate=2e-3, ent_coef=0.03)
 # ES on the driving envs: the paper's sigma and learning rate, inside XLA, and 120 members (60
 # pairs) per generation: every member plays one episode of random traffic, so the fitness is
 # noisy. Seed-2 evaluations with 60 / 120 members: merge SCN-16 9 / 134, left turn SCN-16
