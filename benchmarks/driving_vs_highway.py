@@ -1,7 +1,8 @@
 """Driving env throughput: our JAX envs at 1, 64 and 4096 batched envs, highway-env's
-``intersection-v0`` and ``merge-v0`` in the same run, and end-to-end PPO training on our envs.
+``intersection-v0`` and ``merge-v0`` in the same run (PPO end to end on our envs:
+``driving_ppo_e2e.py``).
 
-Run: python benchmarks/driving_vs_highway.py [--seconds 10] [--ppo-steps 1000000]
+Run: python benchmarks/driving_vs_highway.py [--seconds 10]
 (highway-env is a benchmark-only dependency: pip install -e '.[bench]').
 
 An env step of ours is one 10 Hz simulator update. highway-env's env step is one policy step:
@@ -13,12 +14,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import tempfile
 import time
 
 from scn.envs.bench import bench_env
-from scn.experiments.sets import DRIVING_PPO  # the driving experiment's PPO settings
 
 OURS = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 HIGHWAY = ("intersection-v0", "merge-v0")
@@ -46,23 +44,10 @@ def highway_rate(env_id: str, seconds: float) -> tuple[float, int]:
     return rate, per_step
 
 
-def ppo_rate(env_id: str, total: int) -> float:
-    from scn.trainers.ppo import RunSpec, train_ppo
-
-    out = tempfile.mkdtemp()
-    try:
-        summary = train_ppo(RunSpec(env_id, "scn-16", 1, total, "jax"),
-                            DRIVING_PPO, os.path.join(out, "run"))
-        return summary["steps_per_second"]
-    finally:
-        shutil.rmtree(out)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="time per highway-env measurement")
-    parser.add_argument("--ppo-steps", type=int, default=1_000_000)
     args = parser.parse_args()
     from inference import cpu_model
 
@@ -79,11 +64,6 @@ def main() -> None:
             r = bench_env(ours, n, steps).steps_per_second
             print(f"| {ours} | {n} | {r:,.0f} | {r:,.0f} | {r / (rate * per_step):,.0f}x "
                   f"(per simulator update) |")
-    for ours in OURS:
-        sps = ppo_rate(ours, args.ppo_steps)
-        print(f"| PPO scn-16 end to end on {ours} ({DRIVING_PPO.num_envs} envs x "
-              f"{DRIVING_PPO.num_steps} steps, {DRIVING_PPO.num_minibatches} minibatches x "
-              f"{DRIVING_PPO.update_epochs} epochs) | {DRIVING_PPO.num_envs} | {sps:,.0f} | | |")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
-"""The `scn` CLI: parameter tables and one-line errors with exit code 2."""
+"""The `scn` CLI: parameter tables, one-line errors with exit code 2, the compilation cache."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -97,3 +98,19 @@ def test_missing_atari_dependency(monkeypatch, capsys):
         main(["params", "--policy", "cnn-scn-8", "--env", "ALE/Pong-v5"])
     assert exc.value.code == 2
     assert "pip install 'scn[atari]'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("env, expected", [
+    ({"XDG_CACHE_HOME": "{tmp}"}, "{tmp}/scn/jax"),
+    ({"XDG_CACHE_HOME": "{tmp}", "JAX_COMPILATION_CACHE_DIR": "{tmp}/mine"}, "{tmp}/mine"),
+    ({"XDG_CACHE_HOME": "{tmp}", "SCN_COMPILATION_CACHE": "0"}, "None"),
+])
+def test_compilation_cache_location(tmp_path, env, expected):
+    environ = {k: v for k, v in os.environ.items()
+               if k not in ("JAX_COMPILATION_CACHE_DIR", "SCN_COMPILATION_CACHE")}
+    environ.update({k: v.format(tmp=tmp_path) for k, v in env.items()})
+    code = ("import jax; from scn.cli import enable_compilation_cache; enable_compilation_cache(); "
+            "jax.jit(lambda x: x + 1)(1.0); print(jax.config.jax_compilation_cache_dir)")
+    out = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True,
+                         text=True, check=True).stdout.strip()
+    assert out == expected.format(tmp=tmp_path)

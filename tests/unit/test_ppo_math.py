@@ -1,5 +1,5 @@
 """GAE, the clipped PPO loss and the learning-rate schedule against hand-computed values;
-the optimizer state's checkpoint layout."""
+the epochs' sample orders; the optimizer state's checkpoint layout."""
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +11,7 @@ from flax import serialization
 from scn.errors import ScnError
 from scn.policies import ActionSpace, make_critic, make_policy
 from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
-from scn.trainers.ppo import PPOConfig, make_optimizer, ppo_loss
+from scn.trainers.ppo import PPOConfig, epoch_permutations, make_optimizer, ppo_loss
 
 
 def test_gae_hand_computed():
@@ -82,6 +82,17 @@ def test_advantage_normalisation_is_per_minibatch():
     assert abs(float(m1["losses/policy_loss"])) < 1e-6
     assert float(m1["losses/policy_loss"]) == pytest.approx(float(m2["losses/policy_loss"]),
                                                             abs=1e-6)
+
+
+def test_epoch_permutations_are_permutations_fixed_by_seed_and_iteration():
+    cfg = PPOConfig(num_envs=4, num_steps=8, update_epochs=3)
+    perms = epoch_permutations(cfg, 7, 5)
+    assert perms.shape == (3, 32) and perms.dtype == np.int32
+    assert all(sorted(p) == list(range(32)) for p in perms)
+    assert len({tuple(p) for p in perms}) == 3  # a new order every epoch
+    np.testing.assert_array_equal(perms, epoch_permutations(cfg, 7, 5))  # a resumed run's
+    assert not np.array_equal(perms, epoch_permutations(cfg, 7, 6))
+    assert not np.array_equal(perms, epoch_permutations(cfg, 8, 5))
 
 
 def test_linear_schedule():
