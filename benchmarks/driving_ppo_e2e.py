@@ -90,7 +90,7 @@ def main() -> None:
                           f"{r['whole']:,.0f} | {r['iteration']:,.0f} | {r['eval']} |",
                           flush=True)
         cache = tempfile.mkdtemp(dir=tmp)
-        for seed, state in ((1, "empty"), (2, "warm")):
+        for seed, state in ((1, "empty"), (2, "warm")):  # seed 1 only fills the cache
             r = train_and_eval(ENVS[0], "scn-16", seed, REFERENCE, args.steps, args.episodes,
                                out, cache)
             if state == "warm":

@@ -572,7 +572,7 @@ Command = (
 def enable_compilation_cache() -> None:
     """JAX's persistent compilation cache, in ``$XDG_CACHE_HOME/scn/jax`` (``~/.cache/scn/jax``),
     at most 2 GiB: a run repeating another's shapes (the next seed, a resumption) skips the
-    compilations, ~10 s of a 2M-step driving PPO run. ``JAX_COMPILATION_CACHE_DIR`` picks another
+    compilations, ~8 s of a 2M-step driving PPO run. ``JAX_COMPILATION_CACHE_DIR`` picks another
     directory; ``SCN_COMPILATION_CACHE=0`` turns it off."""
     import jax
 

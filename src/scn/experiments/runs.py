@@ -80,9 +80,10 @@ class EventLog:
     """TensorBoard scalars, written synchronously: one event per call, all its scalars in it.
 
     tensorboardX's ``SummaryWriter`` sends every scalar through a multiprocessing queue to a writer
-    thread (~150 us a scalar here, against ~25 us for a whole event written in place), which was a
-    quarter of a driving PPO iteration at 100k steps/s. ``purge_step`` is TensorBoard's
-    convention for a resumed run: its events from that step on are dropped from view.
+    thread: 30.7 ms for 100 episodes and 15 progress scalars, 0.35 ms here
+    (``benchmarks/train_loop_overheads.py``), where a driving PPO iteration takes ~60 ms.
+    ``purge_step`` is TensorBoard's convention for a resumed run: its events from that step on
+    are dropped from view.
     """
 
     def __init__(self, directory: Path, purge_step: int | None = None):

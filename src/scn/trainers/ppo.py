@@ -166,8 +166,8 @@ def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
     """``[update_epochs, batch_size]`` int32: the sample order of each epoch of one iteration.
 
     Drawn on the host, from ``(seed, iteration)`` alone, so a resumed run draws the same ones:
-    ``jax.random.permutation`` sorts random keys twice, and XLA:CPU's sort of 8192 keys took 2.2 ms
-    here (numpy's shuffle 0.12 ms), 14% of a 2-epoch driving update.
+    XLA:CPU sorts slowly, and ``jax.random.permutation`` of 8192 samples took 4.8 ms here against
+    numpy's 0.11 ms (``benchmarks/train_loop_overheads.py``).
     """
     rng = np.random.default_rng([seed, iteration])
     return np.stack([rng.permutation(cfg.batch_size).astype(np.int32)
