@@ -104,11 +104,40 @@ def test_es_sigkill_then_resume_is_identical(tmp_path):
     (ESConfig(num_workers=0, evaluator="process"), "at least 1"),
     (ESConfig(sigma=0.0), "sigma must be positive"),
     (ESConfig(sigma=-1.0), "sigma must be positive"),
+    (ESConfig(episodes=0), "episodes must be at least 1"),
 ])
 def test_bad_es_config(tmp_path, cfg, fragment):
     with pytest.raises(ScnError, match=fragment):
         train_es(RUN, cfg, str(tmp_path / "bad"))
     assert not (tmp_path / "bad").exists()
+
+
+def test_episodes_per_member_average_the_same_members(tmp_path, monkeypatch):
+    import csv
+
+    from scn.trainers import es, evaluators
+
+    played = []
+
+    class Recording(evaluators.SerialEvaluator):
+        def evaluate(self, task):
+            res = super().evaluate(task)
+            played.append((task, res))
+            return res
+
+    monkeypatch.setattr(es, "make_evaluator", lambda cfg, env_id, spec: Recording(env_id, spec))
+    out = tmp_path / "two"
+    summary = train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, episodes=2), str(out))
+    assert len(played) == 2 * summary["generations"]
+    with open(out / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    for g, row in enumerate(rows):
+        (first, a), (second, b) = played[2 * g:2 * g + 2]
+        np.testing.assert_array_equal(first.noise_seeds, second.noise_seeds)
+        assert not np.array_equal(first.episode_seeds, second.episode_seeds)
+        assert float(row["pop_return_max"]) == pytest.approx(((a.returns + b.returns) / 2).max())
+    assert summary["episodes"] == 2 * 8 * summary["generations"]
+    assert summary["timesteps"] == sum(int(res.lengths.sum()) for _, res in played)
 
 
 def test_ray_address_that_does_not_answer(tmp_path):

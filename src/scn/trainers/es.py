@@ -84,6 +84,10 @@ class ESConfig:
     """Probability that a member's rollout contributes to the observation statistics."""
     obs_clip: float = 5.0
     """Clip normalised observations to +-obs_clip."""
+    episodes: int = 1
+    """Episodes per member; its fitness is their mean return (both members of a mirrored pair
+    play the same ones). Less noise per generation, for as many env steps as that many times the
+    members."""
     evaluator: Literal["serial", "process", "ray", "jax"] = "serial"
     """Where members are evaluated: this process, local worker processes, Ray actors, or (for
     JAX-native envs) inside XLA, the whole population as one batch of envs."""
@@ -102,6 +106,8 @@ class ESConfig:
             raise ScnError(f"--es.learning-rate must be positive, got {self.learning_rate}")
         if self.num_workers < 1:
             raise ScnError(f"--es.num-workers must be at least 1, got {self.num_workers}")
+        if self.episodes < 1:
+            raise ScnError(f"--es.episodes must be at least 1, got {self.episodes}")
         if not 0 <= self.obs_norm_prob <= 1:
             raise ScnError("--es.obs-norm-prob must be in [0, 1]")
 
@@ -189,28 +195,33 @@ def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
     start, wall = time.perf_counter(), wall_before
     while timesteps < run.total_timesteps:
         gen_start = time.perf_counter()
-        task = Task(theta, cfg.sigma, rng.integers(2**31, size=h), rng.integers(2**31, size=h),
-                    rng.random(cfg.population) < cfg.obs_norm_prob, stats.mean, stats.var,
-                    cfg.obs_clip)
-        res = evaluator.evaluate(task)
-        noise = np.stack([perturbation(s, theta.size) for s in task.noise_seeds])
-        grad = mirrored_gradient(noise, res.returns[:h], res.returns[h:]).astype(np.float32)
+        noise_seeds = rng.integers(2**31, size=h)
+        played = [evaluator.evaluate(Task(
+            theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
+            rng.random(cfg.population) < cfg.obs_norm_prob, stats.mean, stats.var, cfg.obs_clip))
+            for _ in range(cfg.episodes)]
+        fitness = np.mean([res.returns for res in played], axis=0)
+        noise = np.stack([perturbation(s, theta.size) for s in noise_seeds])
+        grad = mirrored_gradient(noise, fitness[:h], fitness[h:]).astype(np.float32)
         updates, opt_state = optimizer.update(-grad + cfg.l2_coef * theta, opt_state)
         theta = np.asarray(optax.apply_updates(theta, updates), np.float32)
-        stats = merge_obs_stats(stats, res)
+        for res in played:
+            stats = merge_obs_stats(stats, res)
+        returns = np.concatenate([res.returns for res in played])
+        lengths = np.concatenate([res.lengths for res in played])
         # one episode of the unperturbed policy: logged as eval/theta_return, never used
         probe = evaluate(InferencePolicy(policy, unravel(theta), stats, cfg.obs_clip),
                          run.env_id, episodes=1, seed=int(rng.integers(2**31)), env=env)
         theta_ret, theta_len = probe.returns[0], probe.lengths[0]
         generation += 1
-        timesteps += int(res.lengths.sum())
+        timesteps += int(lengths.sum())
         rundir.log_episodes([(timesteps, r, int(n)) for r, n in
-                             zip(res.returns, res.lengths, strict=True)])
+                             zip(returns, lengths, strict=True)])
         wall = wall_before + time.perf_counter() - start
-        sps = res.lengths.sum() / (time.perf_counter() - gen_start)
+        sps = lengths.sum() / (time.perf_counter() - gen_start)
         row = {"generation": generation, "timesteps": timesteps,
-               "episodes": len(rundir.episode_returns), "pop_return_mean": res.returns.mean(),
-               "pop_return_max": res.returns.max(), "theta_return": theta_ret,
+               "episodes": len(rundir.episode_returns), "pop_return_mean": returns.mean(),
+               "pop_return_max": fitness.max(), "theta_return": theta_ret,
                "theta_length": theta_len, "grad_norm": float(np.linalg.norm(grad)),
                "theta_norm": float(np.linalg.norm(theta)), "sps": sps, "wall_s": wall}
         rundir.log_progress(row, {"charts/pop_return_mean": row["pop_return_mean"],
@@ -224,7 +235,7 @@ def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
                 final=done)
         if progress is not None:
             progress({"timesteps": timesteps, "total": run.total_timesteps, "sps": sps,
-                      "recent_return": float(res.returns.mean())})
+                      "recent_return": float(returns.mean())})
     save_policy(rundir.path / "policy.scn", policy, unravel(theta), stats, cfg.obs_clip,
                 metadata={"env_id": run.env_id, "timesteps": timesteps})
     return rundir.write_summary({
