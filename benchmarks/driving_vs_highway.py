@@ -16,7 +16,7 @@ import argparse
 import os
 import time
 
-from scn.envs.bench import bench_env
+from scn.bench import bench_env
 
 OURS = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
 HIGHWAY = ("intersection-v0", "merge-v0")

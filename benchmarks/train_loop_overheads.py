@@ -3,7 +3,7 @@
 Run: .venv/bin/python benchmarks/train_loop_overheads.py
 
 1. TensorBoard: tensorboardX's ``SummaryWriter.add_scalar`` (a multiprocessing queue to a writer
-   thread, per scalar) against ``scn.experiments.runs.EventLog`` (one event per call, written in
+   thread, per scalar) against ``scn.rundir.EventLog`` (one event per call, written in
    place), for one driving iteration's worth: 15 progress scalars and ~100 episodes, logged
    per episode (as before) or as the iteration's mean (as now).
 2. Each epoch's minibatch order for 8192 samples: ``jax.random.permutation`` and a single
@@ -20,7 +20,7 @@ import jax
 import numpy as np
 from tensorboardX import SummaryWriter
 
-from scn.experiments.runs import EventLog
+from scn.rundir import EventLog
 
 SAMPLES, PROGRESS, EPISODES, REPEATS = 8192, 15, 100, 50
 

@@ -16,7 +16,7 @@ scn=(.venv/bin/scn train --no-progress --checkpoint-every 1)
 "${scn[@]}" --algo es --env Hopper-v5 --policy scn-16 --seed 1 --total-timesteps 3000 \
   --es.population 8 --es.evaluator serial --out "$out/es-hopper-serial" > /dev/null
 "${scn[@]}" --algo es --env scn/UnprotectedLeftTurn-v0 --policy mlp-64 --seed 1 \
-  --total-timesteps 6000 --es.population 16 --es.evaluator jax --out "$out/es-leftturn-jax" \
+  --total-timesteps 6000 --es.population 16 --backend jax --out "$out/es-leftturn-jax" \
   > /dev/null
 for run in ppo-halfcheetah ppo-merge-jax es-hopper-serial es-leftturn-jax; do
   d="$out/$run"

@@ -154,21 +154,16 @@ class TrainCmd:
     def run(self) -> None:
         if self.algo == "acktr":
             raise ScnError("--algo acktr is not available in this version: accepted: ppo, es")
-        from scn.trainers.es import train_es
-        from scn.trainers.ppo import RunSpec, train_ppo
+        from scn.trainers import RunSpec, train
 
         spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
                        self.checkpoint_every)
         out = self.out_dir()
         with progress_bar(self.progress) as report:
-            if self.algo == "ppo":
-                summary = train_ppo(spec, self.ppo, str(out), self.resume, report)
-            else:
-                summary = train_es(spec, self.es, str(out), self.resume, report)
-        print(f"{out}: {summary['timesteps']} steps, {summary['episodes']} episodes, "
-              f"final reward {summary['final_reward']:.1f}, average episodic reward "
-              f"{summary['average_episodic_reward']:.1f}, "
-              f"{summary['steps_per_second']:.0f} steps/s")
+            s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+        print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
+              f"{s.final_reward:.1f}, average episodic reward {s.average_episodic_reward:.1f}, "
+              f"{s.steps_per_second:.0f} steps/s")
 
 
 class progress_bar:  # noqa: N801 (used as a context manager)
@@ -189,12 +184,12 @@ class progress_bar:  # noqa: N801 (used as a context manager)
         self.task = None
         return self.report
 
-    def report(self, info: dict) -> None:
-        ret = info["recent_return"]
-        ret = f"{ret:8.1f}" if ret != "" else "       -"
+    def report(self, info) -> None:
+        """``info``: a ``scn.trainers.ProgressInfo``."""
+        ret = "       -" if info.recent_return is None else f"{info.recent_return:8.1f}"
         if self.task is None:
-            self.task = self.bar.add_task("train", total=info["total"], sps=0.0, ret=ret)
-        self.bar.update(self.task, completed=info["timesteps"], sps=info["sps"], ret=ret)
+            self.task = self.bar.add_task("train", total=info.total, sps=0.0, ret=ret)
+        self.bar.update(self.task, completed=info.timesteps, sps=info.sps, ret=ret)
 
     def __exit__(self, *exc):
         if self.enabled:
@@ -471,7 +466,7 @@ class BenchEnvCmd:
     """Print JSON."""
 
     def run(self) -> None:
-        from scn.envs.bench import bench_env
+        from scn.bench import bench_env
 
         r = bench_env(self.env, self.num_envs, self.steps, self.backend, self.seed)
         out = {"env_id": r.env_id, "backend": r.backend, "num_envs": r.num_envs,
@@ -501,7 +496,7 @@ class BenchPolicyCmd:
     """Calls timed."""
 
     def run(self) -> None:
-        from scn.envs.bench import bench_policy
+        from scn.bench import bench_policy
 
         r = bench_policy(self.policy, self.obs_dim, self.act_dim, self.batch, self.algo,
                          self.repeats)
@@ -544,7 +539,7 @@ class RenderCmd:
     """Stop after this many steps (default: the episode's end)."""
 
     def run(self) -> None:
-        from scn.envs.driving.play import render_episode
+        from scn.render import render_episode
 
         if (self.run_dir is None) == (not self.random):
             raise ScnError("give RUN_DIR, or --env ENV_ID --random (not both)")

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from scn.cli import main
-from scn.envs.bench import bench_env
+from scn.bench import bench_env
 from scn.envs.jax_envs import register_jax_env
 
 register_jax_env("scn-test/PointMass-v0", "jax_toy_env:make_point_mass")

@@ -5,7 +5,7 @@ import pytest
 
 from scn.envs import make_env
 from scn.errors import ScnError
-from scn.trainers.collectors import GymnasiumEnvs, make_host_envs
+from scn.envs.vector import GymnasiumEnvs, make_host_envs
 
 
 def drive(envs, actions):

@@ -8,7 +8,7 @@ import struct
 import pytest
 from tensorboardX.proto import event_pb2
 
-from scn.experiments.runs import EventLog, RunDir
+from scn.rundir import EventLog, RunDir
 
 
 def read_events(path) -> list[event_pb2.Event]:

@@ -65,7 +65,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scn.errors import ScnError, require
-from scn.experiments.runs import config_diff
+from scn.rundir import config_diff
 from scn.fileio import atomic_write
 from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig, RunSpec

@@ -10,15 +10,15 @@ and never used. The budget counts the population's env steps.
 The update is written here rather than taken from evosax: evosax's ``Open_ES.ask`` materialises
 the whole perturbed population on the driver, while our evaluators regenerate perturbations from
 seeds in the workers; what is left (ranks, mirrored estimate, optax Adam) is a dozen lines.
-ES always sees a flat parameter vector (``scn.policies.ravel``).
+ES always sees a flat parameter vector (``scn.policies.ravel``). ``scn.trainers.base.train``
+drives ``ESLearner`` one generation per iteration.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import jax
@@ -28,10 +28,12 @@ from flax import serialization
 
 from scn.envs import make_env
 from scn.errors import ScnError
-from scn.experiments.runs import RunDir
-from scn.policies import make_policy
+from scn.policies import InferencePolicy, make_policy, ravel, save_policy
 from scn.running_stats import RunningMeanStd
+from scn.trainers.base import Iteration, RunSpec, Trainer, check_fields
 from scn.trainers.common import restore_layout
+from scn.trainers.evaluators import Task, perturbation
+from scn.trainers.rollout import play_episodes
 
 
 def centered_ranks(x: np.ndarray) -> np.ndarray:
@@ -88,48 +90,48 @@ class ESConfig:
     """Episodes per member; its fitness is their mean return (both members of a mirrored pair
     play the same ones). Less noise per generation, for as many env steps as that many times the
     members."""
-    evaluator: Literal["serial", "process", "ray", "jax"] = "serial"
-    """Where members are evaluated: this process, local worker processes, Ray actors, or (for
-    JAX-native envs) inside XLA, the whole population as one batch of envs."""
+    evaluator: Literal["serial", "process", "ray"] = "serial"
+    """Where members are evaluated with host envs: this process, local worker processes or Ray
+    actors (with backend 'jax' the whole population is one batch of envs inside XLA)."""
     num_workers: int = 2
     """Worker processes / Ray actors (process and ray evaluators)."""
     ray_address: str | None = None
     """Ray cluster to join ('auto' for the local cluster's head); None starts a local Ray."""
 
-    def check(self) -> None:
-        if self.population < 2 or self.population % 2:
-            raise ScnError(f"--es.population must be a positive even number (mirrored pairs), "
-                           f"got {self.population}")
-        if not self.sigma > 0:
-            raise ScnError(f"--es.sigma must be positive, got {self.sigma}")
-        if not self.learning_rate > 0:
-            raise ScnError(f"--es.learning-rate must be positive, got {self.learning_rate}")
-        if self.num_workers < 1:
-            raise ScnError(f"--es.num-workers must be at least 1, got {self.num_workers}")
-        if self.episodes < 1:
-            raise ScnError(f"--es.episodes must be at least 1, got {self.episodes}")
-        if not 0 <= self.obs_norm_prob <= 1:
-            raise ScnError("--es.obs-norm-prob must be in [0, 1]")
+    def __post_init__(self):
+        check_fields(self, at_least_one=("population", "episodes", "num_workers"),
+                     positive=("sigma", "learning_rate", "obs_clip"), non_negative=("l2_coef",),
+                     unit=("obs_norm_prob",))
+        if self.population % 2:
+            raise ScnError(f"ESConfig.population must be even (mirrored pairs), got "
+                           f"{self.population}")
+        if self.evaluator not in ("serial", "process", "ray"):
+            raise ScnError(f"ESConfig.evaluator must be serial, process or ray, got "
+                           f"{self.evaluator!r} (JAX-native envs: backend 'jax')")
 
 
-def make_evaluator(cfg: ESConfig, env_id: str, policy_spec: str):
+def make_evaluator(run: RunSpec, cfg: ESConfig):
+    """The population evaluator of the run: XLA for ``backend="jax"``, else ``cfg.evaluator``."""
     from scn.trainers import evaluators
 
-    if cfg.evaluator == "serial":
-        return evaluators.SerialEvaluator(env_id, policy_spec)
-    if cfg.evaluator == "process":
-        return evaluators.ProcessEvaluator(env_id, policy_spec, cfg.num_workers)
-    if cfg.evaluator == "jax":
+    if run.backend == "jax":
         from scn.envs import is_jax_env, jax_env_ids
         from scn.trainers.jax_collector import JaxEvaluator
 
-        if not is_jax_env(env_id):
-            raise ScnError(f"--es.evaluator jax needs a JAX-native env ({', '.join(jax_env_ids())})"
-                           f"; {env_id} runs with serial, process or ray")
-        return JaxEvaluator(env_id, policy_spec)
+        if not is_jax_env(run.env_id):
+            raise ScnError(f"backend 'jax' needs a JAX-native env ({', '.join(jax_env_ids())}); "
+                           f"{run.env_id} runs with backend gymnasium")
+        if cfg.evaluator != "serial":
+            raise ScnError(f"ESConfig.evaluator {cfg.evaluator!r} evaluates host envs; with "
+                           "backend 'jax' the population is evaluated inside XLA")
+        return JaxEvaluator(run.env_id, run.policy)
+    if cfg.evaluator == "serial":
+        return evaluators.SerialEvaluator(run.env_id, run.policy)
+    if cfg.evaluator == "process":
+        return evaluators.ProcessEvaluator(run.env_id, run.policy, cfg.num_workers)
     from scn.trainers.ray_evaluator import RayEvaluator
 
-    return RayEvaluator(env_id, policy_spec, cfg.num_workers, cfg.ray_address)
+    return RayEvaluator(run.env_id, run.policy, cfg.num_workers, cfg.ray_address)
 
 
 def merge_obs_stats(stats: RunningMeanStd, res) -> RunningMeanStd:
@@ -142,103 +144,99 @@ def merge_obs_stats(stats: RunningMeanStd, res) -> RunningMeanStd:
     return stats
 
 
-def train_es(run, cfg: ESConfig, out: str, resume: bool = False, progress=None) -> dict[str, Any]:
-    """Train with OpenAI-ES, logging to the run directory ``out``; returns the summary.
+class ESLearner:
+    """ES's side of the trainer contract: one generation per iteration.
 
-    ``run`` is a ``scn.trainers.ppo.RunSpec``; its ``checkpoint_every`` counts generations.
+    The budget counts the population's env steps; the unperturbed policy's probe episode each
+    generation is logged (``theta_return``) and not counted.
     """
-    run.check()
-    cfg.check()
-    env = make_env(run.env_id)  # validates the env id before anything is written
-    try:
-        policy = make_policy(run.policy, "es", env.observation_space, env.action_space)
-        if policy.spec.cnn:
-            raise ScnError(f"ES evaluates populations with the numpy forward, which has no CNN: "
-                           f"{policy.spec.name} is not available for ES")
-        if run.backend != "gymnasium":
-            raise ScnError("ES evaluators step Gymnasium envs: drop --backend envpool")
-        rundir = RunDir(out, {"algo": "es", **asdict(run), "es": asdict(cfg)}, resume=resume)
-        if rundir.finished:
-            return json.loads((rundir.path / "summary.json").read_text())
-        checkpoint = rundir.load_checkpoint() if resume else None
-        evaluator = make_evaluator(cfg, run.env_id, run.policy)
+
+    def __init__(self, run: RunSpec, cfg: ESConfig):
+        self.run, self.cfg = run, cfg
+        self.total_timesteps = run.total_timesteps
+        self.env = make_env(run.env_id)  # validates the env id; plays the probe episodes
         try:
-            return _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress)
-        finally:
-            evaluator.close()
-            rundir.close()
-    finally:
-        env.close()
+            self.policy = make_policy(run.policy, "es", self.env.observation_space,
+                                      self.env.action_space)
+            if self.policy.spec.cnn:
+                raise ScnError(f"ES evaluates populations with the numpy forward, which has no "
+                               f"CNN: {self.policy.spec.name} is not available for ES")
+            self.evaluator = make_evaluator(run, cfg)
+        except BaseException:
+            self.env.close()
+            raise
+        flat, self.unravel = ravel(self.policy.init(jax.random.key(run.seed)))
+        self.theta = np.asarray(flat, np.float32)
+        self.optimizer = optax.adam(cfg.learning_rate)
+        self.opt_state = self.optimizer.init(self.theta)
+        self.stats = RunningMeanStd.zeros(self.policy.obs_shape, epsilon=1e-2)
+        self.rng = np.random.default_rng(run.seed)
 
+    def done(self, iteration: int, timesteps: int) -> bool:
+        return timesteps >= self.total_timesteps
 
-def _train_es(run, cfg, policy, env, rundir, evaluator, checkpoint, progress):
-    from scn.evaluate import evaluate
-    from scn.policies import InferencePolicy, ravel, save_policy
-    from scn.trainers.evaluators import Task, perturbation
+    def start(self) -> None:
+        pass
 
-    flat, unravel = ravel(policy.init(jax.random.key(run.seed)))
-    theta = np.asarray(flat, np.float32)
-    optimizer = optax.adam(cfg.learning_rate)
-    opt_state = optimizer.init(theta)
-    stats = RunningMeanStd.zeros(policy.obs_shape, epsilon=1e-2)
-    rng = np.random.default_rng(run.seed)
-    h = cfg.population // 2
-    generation, timesteps, wall_before = 0, 0, 0.0
-    if checkpoint is not None:
-        ck = checkpoint["state"]
-        theta = np.asarray(ck["theta"], np.float32)
-        opt_state = restore_layout(opt_state, ck["opt_state"], rundir.latest)
-        stats = RunningMeanStd.from_dict(ck["obs_norm"])
-        rng.bit_generator.state = json.loads(ck["rng"])
-        generation, timesteps, wall_before = ck["generation"], checkpoint["timesteps"], ck["wall"]
-    rundir.open_logs(checkpoint)
-    start, wall = time.perf_counter(), wall_before
-    while timesteps < run.total_timesteps:
-        gen_start = time.perf_counter()
+    def iterate(self, iteration: int) -> Iteration:
+        cfg, rng, h = self.cfg, self.rng, self.cfg.population // 2
         noise_seeds = rng.integers(2**31, size=h)
-        played = [evaluator.evaluate(Task(
-            theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
-            rng.random(cfg.population) < cfg.obs_norm_prob, stats.mean, stats.var, cfg.obs_clip))
-            for _ in range(cfg.episodes)]
+        played = [self.evaluator.evaluate(Task(
+            self.theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
+            rng.random(cfg.population) < cfg.obs_norm_prob, self.stats.mean, self.stats.var,
+            cfg.obs_clip)) for _ in range(cfg.episodes)]
         fitness = np.mean([res.returns for res in played], axis=0)
-        noise = np.stack([perturbation(s, theta.size) for s in noise_seeds])
+        noise = np.stack([perturbation(s, self.theta.size) for s in noise_seeds])
         grad = mirrored_gradient(noise, fitness[:h], fitness[h:]).astype(np.float32)
-        updates, opt_state = optimizer.update(-grad + cfg.l2_coef * theta, opt_state)
-        theta = np.asarray(optax.apply_updates(theta, updates), np.float32)
+        updates, self.opt_state = self.optimizer.update(-grad + cfg.l2_coef * self.theta,
+                                                        self.opt_state)
+        self.theta = np.asarray(optax.apply_updates(self.theta, updates), np.float32)
         for res in played:
-            stats = merge_obs_stats(stats, res)
+            self.stats = merge_obs_stats(self.stats, res)
         returns = np.concatenate([res.returns for res in played])
         lengths = np.concatenate([res.lengths for res in played])
-        # one episode of the unperturbed policy: logged as eval/theta_return, never used
-        probe = evaluate(InferencePolicy(policy, unravel(theta), stats, cfg.obs_clip),
-                         run.env_id, episodes=1, seed=int(rng.integers(2**31)), env=env)
-        theta_ret, theta_len = probe.returns[0], probe.lengths[0]
-        generation += 1
-        timesteps += int(lengths.sum())
-        rundir.log_episodes([(timesteps, r, int(n)) for r, n in
-                             zip(returns, lengths, strict=True)])
-        wall = wall_before + time.perf_counter() - start
-        sps = lengths.sum() / (time.perf_counter() - gen_start)
-        row = {"generation": generation, "timesteps": timesteps,
-               "episodes": len(rundir.episode_returns), "pop_return_mean": returns.mean(),
-               "pop_return_max": fitness.max(), "theta_return": theta_ret,
-               "theta_length": theta_len, "grad_norm": float(np.linalg.norm(grad)),
-               "theta_norm": float(np.linalg.norm(theta)), "sps": sps, "wall_s": wall}
-        rundir.log_progress(row, {"charts/pop_return_mean": row["pop_return_mean"],
-                                  "eval/theta_return": theta_ret, "charts/SPS": sps,
-                                  "losses/grad_norm": row["grad_norm"]}, timesteps)
-        done = timesteps >= run.total_timesteps
-        if generation % run.checkpoint_every == 0 or done:
-            rundir.save_checkpoint({"theta": theta, "opt_state": serialization.to_state_dict(
-                opt_state), "obs_norm": stats.to_dict(), "rng": json.dumps(
-                rng.bit_generator.state), "generation": generation, "wall": wall}, timesteps,
-                final=done)
-        if progress is not None:
-            progress({"timesteps": timesteps, "total": run.total_timesteps, "sps": sps,
-                      "recent_return": float(returns.mean())})
-    save_policy(rundir.path / "policy.scn", policy, unravel(theta), stats, cfg.obs_clip,
-                metadata={"env_id": run.env_id, "timesteps": timesteps})
-    return rundir.write_summary({
-        "algo": "es", "env_id": run.env_id, "policy": run.policy, "seed": run.seed,
-        "timesteps": timesteps, "generations": generation, "wall_time_s": wall,
-        "steps_per_second": timesteps / wall if wall > 0 else math.nan})
+        probe = play_episodes(self.inference_policy(), self.env, episodes=1,
+                              seed=int(rng.integers(2**31)))
+        steps = int(lengths.sum())
+        metrics = {"pop_return_mean": float(returns.mean()), "pop_return_max": float(fitness.max()),
+                   "theta_return": probe.returns[0], "theta_length": probe.lengths[0],
+                   "grad_norm": float(np.linalg.norm(grad)),
+                   "theta_norm": float(np.linalg.norm(self.theta))}
+        return Iteration(
+            steps=steps, episodes=[(steps, r, int(n)) for r, n in
+                                   zip(returns, lengths, strict=True)],
+            metrics=metrics,
+            scalars={"charts/pop_return_mean": metrics["pop_return_mean"],
+                     "eval/theta_return": metrics["theta_return"],
+                     "losses/grad_norm": metrics["grad_norm"]})
+
+    def inference_policy(self) -> InferencePolicy:
+        return InferencePolicy(self.policy, self.unravel(self.theta), self.stats, self.cfg.obs_clip)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"theta": self.theta, "opt_state": serialization.to_state_dict(self.opt_state),
+                "obs_norm": self.stats.to_dict(), "rng": json.dumps(self.rng.bit_generator.state)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.theta = np.asarray(state["theta"], np.float32)
+        self.opt_state = restore_layout(self.opt_state, state["opt_state"], "the checkpoint")
+        self.stats = RunningMeanStd.from_dict(state["obs_norm"])
+        self.rng.bit_generator.state = json.loads(state["rng"])
+
+    def save_policy(self, path: Path, metadata: dict[str, Any]) -> None:
+        save_policy(path, self.policy, self.unravel(self.theta), self.stats, self.cfg.obs_clip,
+                    metadata=metadata)
+
+    def summary_extra(self, iteration: int) -> dict[str, Any]:
+        return {"generations": iteration}
+
+    def close(self) -> None:
+        try:
+            self.evaluator.close()
+        finally:
+            self.env.close()
+
+
+TRAINER = Trainer("es", ESConfig, ESLearner, backends=("gymnasium", "jax"), policy_family="es",
+                  description="OpenAI-ES with the paper's sigma 0.1 and learning rate 0.01",
+                  counter="generation")

@@ -2,7 +2,7 @@
 
 PPO: ``JaxCollector.collect`` is one jitted ``lax.scan`` over ``num_steps`` batched env steps that
 samples actions, steps and auto-resets the envs, updates the observation and return statistics
-(Baselines' VecNormalize, as the host agent does) and returns the same ``ppo.Batch`` the host
+(Baselines' VecNormalize, as the host agent does) and returns the same ``rollout.Batch`` the host
 collector builds, plus the finished episodes. The whole carry (env states, keys, statistics) is
 checkpointed, so a resumed run continues bit for bit.
 
@@ -21,6 +21,7 @@ from flax import serialization
 
 from scn.envs import make_jax_env
 from scn.running_stats import RunningMeanStd
+from scn.trainers.rollout import Batch
 
 
 def _is_key(x) -> bool:
@@ -56,8 +57,6 @@ class JaxCollector:
 
     def __init__(self, env, policy, cfg, seed: int):
         """``env``: a functional env (``scn.envs.make_jax_env``); ``cfg``: a ``PPOConfig``."""
-        from scn.trainers.ppo import Batch
-
         self.env = env
         self.policy, self.cfg, n = policy, cfg, cfg.num_envs
         low, high = np.float32(env.action_low), np.float32(env.action_high)

@@ -1,8 +1,9 @@
-"""PPO (Schulman et al. 2017) with OpenAI Baselines ppo2's MuJoCo defaults (DESIGN section 4).
+"""PPO (Schulman et al. 2017) with OpenAI Baselines ppo2's MuJoCo defaults.
 
 Reads top to bottom: config, loss, the jitted update (GAE, then ``lax.scan`` over epochs and
 minibatches: one XLA call per iteration), host collection (one compiled call per env step,
-``scn.trainers.host_kernels``), and the training loop with logging, checkpoints and resume.
+``scn.trainers.host_kernels``), and the learner that ``scn.trainers.base.train`` drives (logs,
+checkpoints and resume are the shared lifecycle's).
 
 Every policy spec gets the same separate 2x64 tanh critic, so comparisons vary the policy alone.
 Observations and rewards are normalised as Baselines' ``VecNormalize`` does; both running
@@ -12,10 +13,8 @@ statistics are part of the checkpointed trainer state.
 from __future__ import annotations
 
 import json
-import math
-import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -24,11 +23,11 @@ import numpy as np
 import optax
 from flax import serialization
 
+from scn.envs.vector import HostEnvs, make_host_envs
 from scn.errors import ScnError
-from scn.experiments.runs import RunDir
 from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
 from scn.running_stats import RunningMeanStd
-from scn.trainers.collectors import Backend, HostEnvs, make_host_envs
+from scn.trainers.base import Iteration, RunSpec, Trainer, check_fields
 from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
 from scn.trainers.host_kernels import (
     HostMeanStd,
@@ -41,6 +40,7 @@ from scn.trainers.host_kernels import (
     host_step,
     sample,
 )
+from scn.trainers.rollout import Batch, Collector
 
 
 @dataclass(frozen=True)
@@ -90,29 +90,15 @@ class PPOConfig:
     def batch_size(self) -> int:
         return self.num_envs * self.num_steps
 
-    def check(self) -> None:
-        if self.num_envs < 1 or self.num_steps < 1 or self.update_epochs < 1:
-            raise ScnError("--num-envs, --num-steps and --update-epochs must be at least 1")
-        if self.num_minibatches < 1 or self.batch_size % self.num_minibatches:
-            raise ScnError(f"--num-minibatches ({self.num_minibatches}) must divide num_envs x "
-                           f"num_steps ({self.batch_size})")
-        if not self.learning_rate > 0:
-            raise ScnError(f"--learning-rate must be positive, got {self.learning_rate}")
-
-
-class Batch(NamedTuple):
-    """One iteration's rollout, ``[T, N, ...]``: normalised obs, scaled rewards.
-
-    Values and the behaviour policy's log-probs are not collected per step: the update computes
-    them in one batched call with the same params the rollout used (same numbers, no per-step cost).
-    """
-
-    obs: jax.Array
-    times: jax.Array  # seconds since episode start (Locomotor input)
-    actions: jax.Array
-    rewards: jax.Array
-    dones: jax.Array
-    last_obs: jax.Array  # [N, *obs], the observation after the last step
+    def __post_init__(self):
+        check_fields(self, at_least_one=("num_envs", "num_steps", "num_minibatches",
+                                         "update_epochs"),
+                     positive=("learning_rate", "clip_coef", "max_grad_norm", "adam_eps",
+                               "clip_obs", "clip_reward"),
+                     non_negative=("ent_coef", "vf_coef"), unit=("gamma", "gae_lambda"))
+        if self.batch_size % self.num_minibatches:
+            raise ScnError(f"PPOConfig.num_minibatches ({self.num_minibatches}) must divide "
+                           f"num_envs x num_steps ({self.batch_size})")
 
 
 class PPOState(NamedTuple):
@@ -368,54 +354,8 @@ class HostCollector:
         self.envs.close()
 
 
-# -- training loop -----------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RunSpec:
-    """What to train: one cell of an experiment grid."""
-
-    env_id: str
-    policy: str
-    seed: int
-    total_timesteps: int
-    backend: Backend = "gymnasium"
-    checkpoint_every: int = 10
-
-    def check(self) -> None:
-        if self.total_timesteps < 1:
-            raise ScnError(f"--total-timesteps must be positive, got {self.total_timesteps}")
-        if self.seed < 0:
-            raise ScnError(f"--seed must be non-negative, got {self.seed}")
-        if self.checkpoint_every < 1:
-            raise ScnError("--checkpoint-every must be at least 1")
-
-
-Progress = Callable[[dict[str, Any]], None]
-
-
-def train_ppo(run: RunSpec, cfg: PPOConfig, out: str, resume: bool = False,
-              progress: Progress | None = None) -> dict[str, Any]:
-    """Train, logging to the run directory ``out``; returns the summary.
-
-    ``progress`` gets a dict per iteration (timesteps, total, sps, recent_return).
-    """
-    run.check()
-    cfg.check()
-    # Validate env id, backend and spec before anything is written.
-    collector, policy = make_collector(run, cfg)
-    try:
-        rundir = RunDir(out, {"algo": "ppo", **asdict(run), "ppo": asdict(cfg)}, resume=resume)
-        if rundir.finished:
-            return json.loads((rundir.path / "summary.json").read_text())
-        checkpoint = rundir.load_checkpoint() if resume else None
-        try:
-            return _train(run, cfg, policy, rundir, collector, checkpoint, progress)
-        finally:
-            rundir.close()
-    finally:
-        collector.close()
-
-
-def make_collector(run: RunSpec, cfg: PPOConfig):
+# -- the learner (scn.trainers.base runs the loop) ---------------------------------------------
+def make_collector(run: RunSpec, cfg: PPOConfig) -> tuple[Collector, Policy]:
     """``(collector, policy)`` for the run's env and backend (host envs, or XLA for JAX envs)."""
     from scn.envs import check_env_id, is_jax_env
 
@@ -424,8 +364,8 @@ def make_collector(run: RunSpec, cfg: PPOConfig):
         if not is_jax_env(run.env_id):
             from scn.envs import jax_env_ids
 
-            raise ScnError(f"--backend jax needs a JAX-native env ({', '.join(jax_env_ids())}); "
-                           f"{run.env_id} runs with --backend gymnasium or envpool")
+            raise ScnError(f"backend 'jax' needs a JAX-native env ({', '.join(jax_env_ids())}); "
+                           f"{run.env_id} runs with backend gymnasium or envpool")
         from scn.envs import make_jax_env
         from scn.envs.jax_envs import spaces
         from scn.trainers.jax_collector import JaxCollector
@@ -442,77 +382,66 @@ def make_collector(run: RunSpec, cfg: PPOConfig):
     return HostCollector(envs, policy, cfg, run.seed + 1), policy
 
 
-def _train(run: RunSpec, cfg: PPOConfig, policy: Policy, rundir: RunDir, collector,
-           checkpoint, progress):
-    critic = make_critic(policy.obs_shape)
-    num_updates = max(1, run.total_timesteps // cfg.batch_size)
-    optimizer = make_optimizer(cfg, num_updates)
+class PPOLearner:
+    """PPO's side of the trainer contract: collect a batch, run the jitted update, log."""
 
-    @jax.jit  # one compilation instead of one per initializer and eager op
-    def init(key):
-        key_policy, key_critic = jax.random.split(key)
-        params = {"policy": policy.init(key_policy),
-                  "critic": critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))}
-        return PPOState(params, optimizer.init(params))
+    def __init__(self, run: RunSpec, cfg: PPOConfig):
+        self.run, self.cfg = run, cfg
+        self.collector, self.policy = make_collector(run, cfg)
+        critic = make_critic(self.policy.obs_shape)
+        self.num_updates = max(1, run.total_timesteps // cfg.batch_size)
+        self.total_timesteps = self.num_updates * cfg.batch_size
+        optimizer = make_optimizer(cfg, self.num_updates)
+        policy = self.policy
 
-    state = init(jax.random.key(run.seed))
-    update = make_update(policy, critic, cfg, optimizer)
+        @jax.jit  # one compilation instead of one per initializer and eager op
+        def init(key):
+            key_policy, key_critic = jax.random.split(key)
+            params = {"policy": policy.init(key_policy),
+                      "critic": critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))}
+            return PPOState(params, optimizer.init(params))
 
-    start_iter, timesteps, wall_before = 0, 0, 0.0
-    if checkpoint is None:
-        collector.start()
-    else:
-        ck = checkpoint["state"]
-        state = restore_layout(state, ck["ppo"], rundir.latest)
-        collector.load_state_dict(ck)
-        start_iter, timesteps, wall_before = ck["iteration"], checkpoint["timesteps"], ck["wall"]
-    rundir.open_logs(checkpoint)
+        self.state = init(jax.random.key(run.seed))
+        self.update = make_update(policy, critic, cfg, optimizer)
 
-    def save(iteration: int, final: bool = False):
-        rundir.save_checkpoint({"ppo": serialization.to_state_dict(state),
-                                **collector.state_dict(), "iteration": iteration, "wall": wall},
-                               timesteps, final)
+    def done(self, iteration: int, timesteps: int) -> bool:
+        return iteration >= self.num_updates
 
-    t0 = time.perf_counter()
-    wall = wall_before
-    for iteration in range(start_iter, num_updates):
-        it_start = time.perf_counter()
-        batch, finished = collector.collect(state.params["policy"])
-        state, metrics = update(state, batch, epoch_permutations(cfg, run.seed, iteration))
-        metrics = jax.device_get(metrics)
-        if not all(math.isfinite(float(v)) for v in metrics.values()):
-            raise ScnError(
-                f"PPO loss became NaN/inf at iteration {iteration + 1} (timestep "
-                f"{timesteps + cfg.batch_size}); stopped without saving it. The last good "
-                f"checkpoint is {rundir.latest} (resume with --resume), or lower --learning-rate")
-        base = timesteps
-        timesteps += cfg.batch_size
-        rundir.log_episodes([(base + (t + 1) * cfg.num_envs, ret, length)
-                             for t, ret, length in finished])
-        wall = wall_before + time.perf_counter() - t0
-        sps = cfg.batch_size / (time.perf_counter() - it_start)
-        recent = rundir.episode_returns[-10:]
-        row = {"iteration": iteration + 1, "timesteps": timesteps,
-               "episodes": len(rundir.episode_returns),
-               "ep_return_mean": float(np.mean(recent)) if recent else "",
-               "learning_rate": cfg.learning_rate * ((1 - iteration / num_updates)
-                                                     if cfg.anneal_lr else 1.0),
-               **{k.split("/")[1]: float(v) for k, v in metrics.items()},
-               "sps": sps, "wall_s": wall}
-        scalars = {**{k: float(v) for k, v in metrics.items()},
-                   "charts/learning_rate": row["learning_rate"], "charts/SPS": sps}
-        rundir.log_progress(row, scalars, timesteps)
-        if (iteration + 1) % run.checkpoint_every == 0 or iteration + 1 == num_updates:
-            save(iteration + 1, final=iteration + 1 == num_updates)
-        if progress is not None:
-            progress({"timesteps": timesteps, "total": num_updates * cfg.batch_size, "sps": sps,
-                      "recent_return": row["ep_return_mean"]})
-    if start_iter >= num_updates:  # resumed after the last checkpoint
-        save(num_updates, final=True)
-    save_policy(rundir.path / "policy.scn", policy, state.params["policy"],
-                collector.obs_rms if cfg.norm_obs else None, cfg.clip_obs,
-                metadata={"env_id": run.env_id, "timesteps": timesteps})
-    return rundir.write_summary({
-        "algo": "ppo", "env_id": run.env_id, "policy": run.policy, "seed": run.seed,
-        "timesteps": timesteps, "wall_time_s": wall,
-        "steps_per_second": timesteps / wall if wall > 0 else math.nan})
+    def start(self) -> None:
+        self.collector.start()
+
+    def iterate(self, iteration: int) -> Iteration:
+        cfg = self.cfg
+        batch, finished = self.collector.collect(self.state.params["policy"])
+        self.state, metrics = self.update(self.state, batch,
+                                          epoch_permutations(cfg, self.run.seed, iteration))
+        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+        lr = cfg.learning_rate * ((1 - iteration / self.num_updates) if cfg.anneal_lr else 1.0)
+        return Iteration(
+            steps=cfg.batch_size,
+            episodes=[((t + 1) * cfg.num_envs, ret, n) for t, ret, n in finished],
+            metrics={"learning_rate": lr, **{k.split("/")[1]: v for k, v in metrics.items()}},
+            scalars={**metrics, "charts/learning_rate": lr})
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"ppo": serialization.to_state_dict(self.state), **self.collector.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.state = restore_layout(self.state, state["ppo"], "the checkpoint")
+        self.collector.load_state_dict(state)
+
+    def save_policy(self, path: Path, metadata: dict[str, Any]) -> None:
+        save_policy(path, self.policy, self.state.params["policy"],
+                    self.collector.obs_rms if self.cfg.norm_obs else None, self.cfg.clip_obs,
+                    metadata=metadata)
+
+    def summary_extra(self, iteration: int) -> dict[str, Any]:
+        return {}
+
+    def close(self) -> None:
+        self.collector.close()
+
+
+TRAINER = Trainer("ppo", PPOConfig, PPOLearner, backends=("gymnasium", "envpool", "jax"),
+                  policy_family="ppo",
+                  description="PPO with OpenAI Baselines ppo2's MuJoCo defaults")

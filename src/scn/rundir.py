@@ -1,4 +1,4 @@
-"""The run directory: the unit of record of every training run (DESIGN section 3).
+"""The run directory: the unit of record of every training run, its writer and its reader.
 
 ```
 DIR/
@@ -8,12 +8,16 @@ DIR/
   checkpoints/     latest.ckpt (every N iterations, atomic) and final.ckpt
   policy.scn       the trained policy (scn.policies.load_policy), written at the end
   summary.json     written last: average episodic reward, final reward (last 100), wall, SPS
-  events.*         TensorBoard (scn.experiments.runs.EventLog)
+  events.*         TensorBoard (EventLog)
 ```
 
 A directory that exists is never overwritten: ``resume=True`` continues it from its last checkpoint
 (CSV rows and TensorBoard events written after that checkpoint are dropped, so a resumed run's logs
 equal an uninterrupted run's), anything else is refused.
+
+Every module that reads runs does it through the readers at the end of this module
+(``read_config``, ``read_summary``, ``read_episodes``, ...), and every run path comes from
+``run_path``: the file names and the layout have this one owner.
 """
 
 from __future__ import annotations
@@ -35,6 +39,12 @@ import scn
 from scn.errors import ScnError
 from scn.fileio import atomic_write
 
+CONFIG = "config.json"
+PROGRESS = "progress.csv"
+EPISODES = "episodes.csv"
+SUMMARY = "summary.json"
+POLICY = "policy.scn"
+CHECKPOINTS = "checkpoints"
 CKPT_FORMAT = "scn-checkpoint"
 EPISODE_FIELDS = ("timesteps", "return", "length")
 # config keys that may differ between the original run and its resumption
@@ -80,8 +90,8 @@ class EventLog:
     """TensorBoard scalars, written synchronously: one event per call, all its scalars in it.
 
     tensorboardX's ``SummaryWriter`` sends every scalar through a multiprocessing queue to a writer
-    thread: 30.7 ms for 100 episodes and 15 progress scalars, 0.35 ms here
-    (``benchmarks/train_loop_overheads.py``), where a driving PPO iteration takes ~60 ms.
+    thread, which costs a large share of a short PPO iteration; one synchronous write per call
+    is far cheaper (``benchmarks/train_loop_overheads.py``, docs/benchmarks.md).
     ``purge_step`` is TensorBoard's convention for a resumed run: its events from that step on
     are dropped from view.
     """
@@ -125,7 +135,7 @@ class RunDir:
     def __init__(self, path: str | os.PathLike, config: dict[str, Any], resume: bool = False):
         self.path = Path(path)
         self.config = {**config, "scn_version": scn.__version__, "git_commit": git_commit()}
-        self.ckpt_dir = self.path / "checkpoints"
+        self.ckpt_dir = self.path / CHECKPOINTS
         self.latest = self.ckpt_dir / "latest.ckpt"
         if resume:
             self._check_resumable()
@@ -143,11 +153,11 @@ class RunDir:
                            "it, or choose another --out")
         self.path.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir()
-        atomic_write(self.path / "config.json",
+        atomic_write(self.path / CONFIG,
                       json.dumps(self.config, indent=2, sort_keys=True).encode())
 
     def _check_resumable(self) -> None:
-        cfg_path = self.path / "config.json"
+        cfg_path = self.path / CONFIG
         if not cfg_path.is_file():
             raise ScnError(f"cannot resume {self.path}: it is not a run directory (no config.json)")
         try:
@@ -161,25 +171,25 @@ class RunDir:
 
     @property
     def finished(self) -> bool:
-        return (self.path / "summary.json").is_file()
+        return (self.path / SUMMARY).is_file()
 
     # -- logs --------------------------------------------------------------------------------
     def open_logs(self, checkpoint: dict | None) -> None:
         """Open CSVs and TensorBoard; on resume, cut them back to the checkpoint's state."""
         offsets = {} if checkpoint is None else checkpoint["logs"]
-        for name in ("progress.csv", "episodes.csv"):
+        for name in (PROGRESS, EPISODES):
             path = self.path / name
             if path.exists():
                 with open(path, "r+b") as f:
                     f.truncate(int(offsets.get(name, 0)))
             self._files[name] = open(path, "a", newline="")  # noqa: SIM115 (closed in close())
-        if self._files["episodes.csv"].tell() == 0:
-            csv.writer(self._files["episodes.csv"]).writerow(EPISODE_FIELDS)
+        if self._files[EPISODES].tell() == 0:
+            csv.writer(self._files[EPISODES]).writerow(EPISODE_FIELDS)
         else:
-            with open(self.path / "episodes.csv", newline="") as f:
+            with open(self.path / EPISODES, newline="") as f:
                 self.episode_returns = [float(r["return"]) for r in csv.DictReader(f)]
-        if self._files["progress.csv"].tell() > 0:
-            with open(self.path / "progress.csv", newline="") as f:
+        if self._files[PROGRESS].tell() > 0:
+            with open(self.path / PROGRESS, newline="") as f:
                 self._progress_fields = next(csv.reader(f))
         self.tb = EventLog(self.path, None if checkpoint is None else int(checkpoint["timesteps"]))
 
@@ -191,7 +201,7 @@ class RunDir:
         """
         if not rows:
             return
-        writer = csv.writer(self._files["episodes.csv"])
+        writer = csv.writer(self._files[EPISODES])
         for step, ret, length in rows:
             writer.writerow((step, repr(float(ret)), length))
             self.episode_returns.append(float(ret))
@@ -201,7 +211,7 @@ class RunDir:
 
     def log_progress(self, row: dict[str, Any], scalars: dict[str, float], step: int) -> None:
         """One ``progress.csv`` row, and namespaced TensorBoard scalars (``losses/...``)."""
-        f = self._files["progress.csv"]
+        f = self._files[PROGRESS]
         if self._progress_fields is None:
             self._progress_fields = list(row)
             csv.writer(f).writerow(self._progress_fields)
@@ -241,7 +251,7 @@ class RunDir:
     def write_summary(self, summary: dict[str, Any]) -> dict[str, Any]:
         summary = {**summary, **episode_stats(self.episode_returns),
                    "episodes": len(self.episode_returns), "status": "finished"}
-        atomic_write(self.path / "summary.json", json.dumps(summary, indent=2).encode())
+        atomic_write(self.path / SUMMARY, json.dumps(summary, indent=2).encode())
         return summary
 
     def close(self) -> None:
@@ -251,3 +261,105 @@ class RunDir:
         if self.tb is not None:
             self.tb.close()
             self.tb = None
+
+
+# -- paths and readers --------------------------------------------------------------------------
+def env_dirname(env_id: str) -> str:
+    """The directory name of an env id (``ALE/Pong-v5`` -> ``ALE_Pong-v5``)."""
+    return env_id.replace("/", "_")
+
+
+def run_path(env_id: str, algo: str, policy: str, seed: int) -> str:
+    """A run's directory relative to its runs directory: ``<env>/<algo>/<policy>/seed-<n>``."""
+    return f"{env_dirname(env_id)}/{algo}/{policy}/seed-{seed}"
+
+
+def is_run_dir(path: str | os.PathLike) -> bool:
+    return (Path(path) / CONFIG).is_file()
+
+
+def _json_object(path: Path) -> dict[str, Any]:
+    doc = json.loads(path.read_text())
+    if not isinstance(doc, dict):
+        raise ValueError("not a JSON object")
+    return doc
+
+
+def read_config(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """``config.json`` of a run directory; a ScnError if it is missing or corrupt."""
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise ScnError(f"{run_dir} is not a run directory (no {CONFIG})")
+    try:
+        return _json_object(path)
+    except (OSError, ValueError, UnicodeDecodeError) as e:
+        raise ScnError(f"{path} is corrupt ({type(e).__name__}: {e})") from e
+
+
+def read_summary(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """``summary.json`` (None while the run has not finished); a ScnError if it is corrupt."""
+    path = Path(run_dir) / SUMMARY
+    if not path.is_file():
+        return None
+    try:
+        return _json_object(path)
+    except (OSError, ValueError, UnicodeDecodeError) as e:
+        raise ScnError(f"{path} is corrupt ({type(e).__name__}: {e})") from e
+
+
+def read_episodes(run_dir: str | os.PathLike, tolerate_torn_tail: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``episodes.csv`` as ``(steps [E], returns [E])``; empty arrays when there is none.
+
+    ``tolerate_torn_tail``: drop a malformed last line (a run killed while appending) instead of
+    raising. Raises ValueError for any other malformed content.
+    """
+    path = Path(run_dir) / EPISODES
+    if not path.is_file():
+        return np.zeros(0), np.zeros(0)
+    with open(path, newline="") as f:
+        reader = csv.reader(io.StringIO(f.read()))
+    header = next(reader, None)
+    if header is None or "timesteps" not in header or "return" not in header:
+        raise ValueError(f"{EPISODES} header {header!r} lacks timesteps,return")
+    it, ir = header.index("timesteps"), header.index("return")
+    rows = list(reader)
+    steps, rets = [], []
+    for n, row in enumerate(rows, start=2):
+        if not row:
+            continue
+        try:
+            if len(row) != len(header):
+                raise ValueError
+            s, r = float(row[it]), float(row[ir])
+        except ValueError:
+            if tolerate_torn_tail and n == len(rows) + 1:
+                break
+            raise ValueError(f"{EPISODES} line {n}: {','.join(row)!r} is not "
+                             "timesteps,return,...") from None
+        steps.append(s)
+        rets.append(r)
+    return np.asarray(steps, float), np.asarray(rets, float)
+
+
+def read_progress(run_dir: str | os.PathLike) -> list[dict[str, str]]:
+    """``progress.csv`` rows as string dicts (empty when there is none)."""
+    path = Path(run_dir) / PROGRESS
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def last_progress_timesteps(run_dir: str | os.PathLike) -> int | None:
+    """The env steps of the last readable ``progress.csv`` row, or None."""
+    try:
+        rows = read_progress(run_dir)
+    except (OSError, csv.Error, UnicodeDecodeError):
+        return None
+    for row in reversed(rows):
+        try:
+            return int(float(row["timesteps"]))
+        except (KeyError, TypeError, ValueError):
+            continue
+    return None

@@ -88,7 +88,7 @@ def _bench_jax(env_id: str, num_envs: int, steps: int, seed: int) -> BenchResult
 
 
 def _bench_host(env_id: str, num_envs: int, steps: int, backend: str, seed: int) -> BenchResult:
-    from scn.trainers.collectors import make_host_envs
+    from scn.envs.vector import make_host_envs
 
     envs = make_host_envs(env_id, num_envs, seed, backend)
     try:

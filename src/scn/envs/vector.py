@@ -11,8 +11,8 @@ finished episodes with their raw return and length.
 * ``EnvpoolEnvs``: envpool's C++ threads (``--backend envpool``). envpool fixes its seeds at
   creation and has no state access, so a resumed run starts fresh episodes (documented).
 
-For JAX-native envs, ``scn.trainers.jax_collector`` produces the same ``scn.trainers.ppo.Batch``
-inside XLA (a jitted ``lax.scan`` over the functional env's batched step).
+JAX-native envs need no host vector env: their trainers step them inside XLA
+(``scn.trainers.jax_collector``).
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from scn.envs import make_env
+from scn.envs.make import make_env
 from scn.errors import ScnError, require
 
-# "jax": JAX-native envs stepped inside XLA (scn.trainers.jax_collector)
+# "jax": JAX-native envs stepped inside XLA by the trainer itself
 Backend = Literal["gymnasium", "envpool", "jax"]
 BACKENDS = ("gymnasium", "envpool", "jax")
 
