@@ -25,8 +25,8 @@ import gymnasium as gym
 import numpy as np
 
 from ppo_vs_sb3 import bare_simulator
-from scn.trainers.es import ESConfig, train_es
-from scn.trainers.ppo import RunSpec
+from scn.trainers import RunSpec, train
+from scn.trainers.es import ESConfig
 
 ENV = "HalfCheetah-v5"
 
@@ -74,7 +74,7 @@ def simulator_share(generations: int) -> tuple[float, list[tuple[int, list]]]:
 
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            train_es(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
+            train(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
                      ESConfig(), os.path.join(tmp, "run"), progress=after_generation)
             share = TimedEnv.total / (time.perf_counter() - marks["start"])
             return share, TimedEnv.episodes[-60:]  # the last generation's 60 members
@@ -99,7 +99,7 @@ def replayed_simulator(episodes: list[tuple[int, list]]) -> float:
 def es_rate(generations: int, **cfg) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")
-        train_es(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
+        train(RunSpec(ENV, "scn-16", 1, 60_000 * generations, checkpoint_every=1000),
                  ESConfig(**cfg), out)
         with open(os.path.join(out, "progress.csv"), newline="") as f:
             rows = list(csv.DictReader(f))

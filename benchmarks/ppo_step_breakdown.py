@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 
 from ppo_vs_sb3 import ENV, bare_simulator
-from scn.policies import make_critic, make_policy
 from scn.envs.vector import make_host_envs
+from scn.policies import make_critic, make_policy
 from scn.trainers.host_kernels import Rollout
 from scn.trainers.ppo import (
     HostAgent,

@@ -52,12 +52,13 @@ def bare_envpool(steps: int) -> float:
 
 def ours(steps: int, backend: str = "gymnasium") -> tuple[float, float]:
     """(steady-state steps/s excluding the first iteration, which compiles; overall steps/s)."""
-    from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+    from scn.trainers import RunSpec, train
+    from scn.trainers.ppo import PPOConfig
 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")
         start = time.perf_counter()
-        train_ppo(RunSpec(ENV, "mlp-64", 1, steps, backend, checkpoint_every=1000), PPOConfig(),
+        train(RunSpec(ENV, "mlp-64", 1, steps, backend, checkpoint_every=1000), PPOConfig(),
                   out)
         total = time.perf_counter() - start
         with open(os.path.join(out, "progress.csv"), newline="") as f:

@@ -13,8 +13,9 @@ import sys
 from pathlib import Path
 
 from scn.evaluate import evaluate, load_run
-from scn.trainers.es import ESConfig, train_es
-from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+from scn.trainers import RunSpec, train
+from scn.trainers.es import ESConfig
+from scn.trainers.ppo import PPOConfig
 
 ENV = "InvertedPendulum-v5"
 
@@ -35,12 +36,12 @@ def main(root: str) -> None:
     print("| --- | ---: | ---: | ---: |")
     for policy in ("scn-16", "mlp-64"):
         out = root_dir / f"ppo-{policy}"
-        train_ppo(RunSpec(ENV, policy, 1, 40960, checkpoint_every=100), PPOConfig(), str(out))
+        train(RunSpec(ENV, policy, 1, 40960, checkpoint_every=100), PPOConfig(), str(out))
         report(f"PPO {policy}, seed 1", out, "ep_return_mean")
     for policy, population, seed, steps in (("linear", 20, 1, 150_000),
                                             ("scn-16", 40, 2, 250_000)):
         out = root_dir / f"es-{policy}"
-        train_es(RunSpec(ENV, policy, seed, steps, checkpoint_every=100),
+        train(RunSpec(ENV, policy, seed, steps, checkpoint_every=100),
                  ESConfig(population=population), str(out))
         report(f"ES {policy}, population {population}, seed {seed}", out, "theta_return")
 

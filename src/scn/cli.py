@@ -8,15 +8,14 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, make_dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
 from scn.errors import ScnError
-from scn.trainers.es import ESConfig
-from scn.trainers.ppo import PPOConfig
 
 
 @dataclass(frozen=True)
@@ -41,7 +40,7 @@ class ParamsCmd:
     json: bool = False
     """Print JSON instead of a table."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.policies import ActionSpace, count_params, make_policy
 
         if self.env is not None:
@@ -102,7 +101,7 @@ class DemoCmd:
     progress: bool = True
     """Show a progress bar."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.demo import DemoConfig, run_demo
 
         if self.seed < 0:
@@ -114,15 +113,13 @@ class DemoCmd:
 
 
 @dataclass(frozen=True)
-class TrainCmd:
+class TrainOptions:
     """Train a policy and write a run directory (config, CSV and TensorBoard logs, checkpoints,
     policy.scn, summary.json). An existing directory is continued with --resume, never overwritten.
     """
 
     env: str
     """Env id, e.g. HalfCheetah-v5."""
-    algo: Literal["ppo", "es", "acktr"] = "ppo"
-    """Trainer."""
     policy: str = "scn-16"
     """Policy spec: scn-16, mlp-64, mlp-16, linear, loco-16, scn-32x32, ..."""
     seed: int = 1
@@ -135,27 +132,24 @@ class TrainCmd:
     """Continue the run in --out from its last checkpoint."""
     backend: Literal["gymnasium", "envpool", "jax"] = "gymnasium"
     """Env backend: gymnasium; envpool (faster C++ envs; resumed runs restart their episodes);
-    jax (JAX-native envs such as scn/Merge-v0, stepped inside the jitted PPO loop)."""
+    jax (JAX-native envs such as scn/Merge-v0, stepped inside XLA by every trainer)."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
     """Show a progress bar."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyperparameters (Baselines ppo2 MuJoCo defaults)."""
-    es: ESConfig = field(default_factory=ESConfig)
-    """ES hyperparameters and evaluator (the paper's sigma 0.1, lr 0.01, 30 pairs)."""
 
     def out_dir(self) -> Path:
         if self.out is not None:
             return Path(self.out)
-        return Path("runs") / self.env.replace("/", "_") / self.algo / self.policy / \
-            f"seed-{self.seed}"
+        from scn.rundir import run_path
 
-    def run(self) -> None:
-        if self.algo == "acktr":
-            raise ScnError("--algo acktr is not available in this version: accepted: ppo, es")
-        from scn.trainers import RunSpec, train
+        return Path("runs") / run_path(self.env, self.algo, self.policy, self.seed)
 
+    def run(self, given: Mapping[str, frozenset[str]]) -> None:
+        from scn.trainers import RunSpec, get_trainer, train
+
+        get_trainer(self.algo)
+        refuse_other_trainers(given, (self.algo,), f"--algo {self.algo}")
         spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
                        self.checkpoint_every)
         out = self.out_dir()
@@ -164,6 +158,64 @@ class TrainCmd:
         print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
               f"{s.final_reward:.1f}, average episodic reward {s.average_episodic_reward:.1f}, "
               f"{s.steps_per_second:.0f} steps/s")
+
+
+# -- the trainer registry in the command line --------------------------------------------------
+def trainer_fields(what: str) -> list[tuple[str, Any, Any]]:
+    """One ``--NAME.*`` group per registered trainer: its config dataclass, defaults as given."""
+    from scn.trainers import trainers
+
+    return [(t.name, Annotated[t.config, tyro.conf.arg(help=f"{t.name} {what}: {t.description}")],
+             field(default_factory=t.config)) for t in trainers().values()]
+
+
+def algo_field(default: str = "ppo") -> tuple[str, Any, Any]:
+    """``--algo``: a string checked against the registry in ``run`` (one-line error), not a
+    parser choice."""
+    from scn.trainers import trainers
+
+    names = ", ".join(trainers())
+    return ("algo", Annotated[str, tyro.conf.arg(help=f"Trainer: {names}.")],
+            field(default=default))
+
+
+def given_config_flags(argv: Sequence[str]) -> dict[str, frozenset[str]]:
+    """The config fields set explicitly on the command line, per trainer: ``--ppo.ent-coef 0``
+    and ``--ppo.no-anneal-lr`` give ``{"ppo": {"ent_coef", "anneal_lr"}}``.
+
+    Experiment sets and sweeps apply exactly these on top of their own settings, so a flag wins
+    even when its value equals the class default.
+    """
+    from scn.trainers import trainers
+
+    out: dict[str, set[str]] = {}
+    for t in trainers().values():
+        names = {f.name for f in fields(t.config)}
+        for arg in argv:
+            if not arg.startswith(f"--{t.name}."):
+                continue
+            key = arg[len(t.name) + 3:].split("=", 1)[0].replace("-", "_")
+            if key not in names and key.startswith("no_") and key[3:] in names:
+                key = key[3:]
+            if key in names:
+                out.setdefault(t.name, set()).add(key)
+    return {k: frozenset(v) for k, v in out.items()}
+
+
+def refuse_other_trainers(given: Mapping[str, frozenset[str]], algos: Sequence[str],
+                          what: str) -> None:
+    """A ``--NAME.*`` flag for a trainer that will not run is a mistake, not a no-op."""
+    unused = [a for a in given if a not in algos]
+    if unused:
+        flags = ", ".join(f"--{a}.{f.replace('_', '-')}" for a in unused for f in sorted(given[a]))
+        raise ScnError(f"{flags} set {' and '.join(unused)} settings, but {what} trains with "
+                       f"{', '.join(algos)} only")
+
+
+def explicit_overrides(cmd: Any, given: Mapping[str, frozenset[str]]) -> dict[str, dict]:
+    """``{algo: {field: value}}`` for the config flags given on the command line."""
+    return {algo: {f: getattr(getattr(cmd, algo), f) for f in sorted(names)}
+            for algo, names in given.items()}
 
 
 class progress_bar:  # noqa: N801 (used as a context manager)
@@ -218,7 +270,7 @@ class EvalCmd:
     json: bool = False
     """Print JSON."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.evaluate import evaluate, load_run
 
         if self.seed < 0:
@@ -262,16 +314,28 @@ def _str_list(values: tuple[str, ...] | None) -> tuple[str, ...] | None:
     return None if items is None else tuple(items)
 
 
-def _overrides(cfg) -> dict | None:
-    from scn.experiments.sweep import non_default_fields
-
-    return non_default_fields(cfg) or None
-
-
 def _report_available() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("scn.experiments.report") is not None
+
+
+def print_plan(sweep, out: str, as_json: bool) -> None:
+    """``--dry-run``: every planned run with its full trainer config, and the evaluations."""
+    if as_json:
+        print(json.dumps({"experiment": sweep.name, "out": out,
+                          "runs": [c.to_json() for c in sweep.cells],
+                          "evaluations": [e.to_json() for e in sweep.evaluations]}, indent=2))
+        return
+    print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> {out} "
+          "(dry run: nothing is trained or written)")
+    for c in sweep.cells:
+        settings = " ".join(f"{k}={v}" for k, v in asdict(c.config).items())
+        print(f"{c.run_dir}: {c.algo} {c.env_id} {c.policy} seed {c.seed}, "
+              f"{c.total_timesteps} steps, backend {c.backend}, checkpoint every "
+              f"{c.checkpoint_every}\n    {c.algo}: {settings}")
+    for e in sweep.evaluations:
+        print(f"{e.output}: {e.kind} of {', '.join(c.run_dir for c in e.sources)}")
 
 
 def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None):
@@ -284,11 +348,12 @@ def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address:
 
 
 @dataclass(frozen=True)
-class SweepCmd:
+class SweepOptions:
     """Train a custom grid (algos x envs x policies x seeds) into one runs directory.
 
     Finished runs are skipped, partial ones resumed, missing ones started; rerun the same command
-    after an interruption. Lists take comma- or space-separated values.
+    after an interruption. Lists take comma- or space-separated values. --NAME.FIELD flags set
+    that trainer's settings for every run of it.
     """
 
     envs: tuple[str, ...]
@@ -296,38 +361,45 @@ class SweepCmd:
     policies: tuple[str, ...] = ("scn-16", "mlp-64")
     """Policy specs."""
     algos: tuple[str, ...] = ("ppo",)
-    """Trainers: ppo, es."""
+    """Trainers (scn train --help lists them)."""
     seeds: tuple[str, ...] = ("1", "2", "3", "4", "5")
     """Seeds (the paper: 1..5)."""
     budget: int = 2_000_000
     """Env steps per run (the paper: 2M)."""
+    backend: Literal["gymnasium", "envpool", "jax"] = "gymnasium"
+    """Env backend of every run (jax: JAX-native envs inside XLA)."""
     out: str = "runs/sweep"
     """Runs directory (holds sweep.json, the run directories, their logs)."""
     name: str = "sweep"
     """Experiment name recorded in sweep.json."""
-    executor: Literal["local", "ray"] = "local"
-    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster)."""
+    executor: Literal["local", "ray", "inline"] = "local"
+    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster);
+    inline: one run at a time in this process (debugging)."""
     workers: int | None = None
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / generations."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyperparameters of every PPO run."""
-    es: ESConfig = field(default_factory=ESConfig)
-    """ES hyperparameters of every ES run."""
+    dry_run: bool = False
+    """Print the planned runs and their full configs; train nothing."""
+    json: bool = False
+    """With --dry-run: print the plan as JSON."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, check_grid_options, grid
-        from scn.experiments.sweep import ALGOS, Sweep
+        from scn.experiments.sweep import Sweep
 
         seeds = _int_list(self.seeds, "--seeds") or ()
         envs, algos = _str_list(self.envs) or (), _str_list(self.algos) or ()
-        check_grid_options(self.budget, seeds, envs, algos, ALGOS, self.name)
+        check_grid_options(self.budget, seeds, envs, algos, self.name)
         cells = grid(algos, envs, _str_list(self.policies) or (), seeds, self.budget,
-                     _overrides(self.ppo), _overrides(self.es), self.checkpoint_every)
+                     explicit_overrides(self, given), self.checkpoint_every,
+                     backend=self.backend)
         sweep = Sweep(self.name, cells, (), "custom grid (scn sweep)")
+        if self.dry_run:
+            print_plan(sweep, self.out, self.json)
+            return
         check_envs(sweep)
         _run_sweep(sweep, self.out, self.executor, self.workers,
                    self.ray_address).raise_for_failures()
@@ -337,7 +409,7 @@ class SweepCmd:
 class ExperimentListCmd:
     """List the paper's experiment sets: name, what it reproduces, default grid."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.experiments.sets import EXPERIMENTS, grid_size
 
         width = max(len(n) for n in EXPERIMENTS)
@@ -347,7 +419,7 @@ class ExperimentListCmd:
 
 
 @dataclass(frozen=True)
-class ExperimentRunCmd:
+class ExperimentRunOptions:
     """Run one of the paper's experiment sets (scn experiment list), then write its report.
 
     Defaults are the paper's (2M steps, seeds 1..5); flags narrow or widen the grid. Rerunning
@@ -368,35 +440,39 @@ class ExperimentRunCmd:
     """Trainers to keep, e.g. --algos ppo (default: the set's)."""
     sizes: tuple[str, ...] | None = None
     """scn-vs-mlp: hidden sizes to sweep, e.g. --sizes 64,32,16,8,4 (Table 1)."""
-    executor: Literal["local", "ray"] = "local"
-    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster)."""
+    executor: Literal["local", "ray", "inline"] = "local"
+    """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster);
+    inline: one run at a time in this process (debugging)."""
     workers: int | None = None
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
     out: str | None = None
     """Runs directory (default runs/NAME)."""
+    dry_run: bool = False
+    """Print the planned runs and their full configs (every field); train nothing."""
+    json: bool = False
+    """With --dry-run: print the plan as JSON."""
     report: bool = True
     """Write the report to OUT/report/ at the end."""
-    checkpoint_every: int = 10
-    """Checkpoint every N iterations / generations."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO settings that differ from the set's (e.g. --ppo.num-steps 1024)."""
-    es: ESConfig = field(default_factory=ESConfig)
-    """ES settings that differ from the set's."""
+    checkpoint_every: int | None = None
+    """Checkpoint every N iterations / generations (default: the set's, 10)."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, get_set
 
         experiment = get_set(self.name)
         sweep = experiment.sweep(
             self.preset, budget=self.budget, seeds=_int_list(self.seeds, "--seeds"),
             envs=_str_list(self.envs), algos=_str_list(self.algos),
-            sizes=_int_list(self.sizes, "--sizes"), ppo=_overrides(self.ppo),
-            es=_overrides(self.es),
-            checkpoint_every=None if self.checkpoint_every == 10 else self.checkpoint_every)
-        check_envs(sweep, experiment.needs)
+            sizes=_int_list(self.sizes, "--sizes"),
+            overrides=explicit_overrides(self, given) or None,
+            checkpoint_every=self.checkpoint_every)
         out = self.out or f"runs/{self.name}"
+        if self.dry_run:
+            print_plan(sweep, out, self.json)
+            return
+        check_envs(sweep, experiment.needs)
         result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address)
         if self.report:  # of whatever finished, also when some runs failed
             if _report_available():
@@ -413,16 +489,43 @@ class ExperimentRunCmd:
 
 
 @dataclass(frozen=True)
-class ExperimentCmd:
+class ExperimentGroup:
     """The paper's experiment sets: list them, or run one."""
 
-    cmd: tyro.conf.OmitSubcommandPrefixes[
-        Annotated[ExperimentListCmd, tyro.conf.subcommand("list")]
-        | Annotated[ExperimentRunCmd, tyro.conf.subcommand("run")]
-    ]
+    def run(self, given: Mapping[str, frozenset[str]]) -> None:
+        self.cmd.run(given)  # type: ignore[attr-defined]  (the field is added in commands())
 
-    def run(self) -> None:
-        self.cmd.run()
+
+def _with_trainers(base: type, name: str, what: str, algo: bool = False) -> type:
+    """``base`` plus one ``--NAME.*`` group per registered trainer (and ``--algo``)."""
+    extra = ([algo_field()] if algo else []) + trainer_fields(what)
+    return make_dataclass(name, extra, bases=(base,), frozen=True)
+
+
+def commands() -> Any:
+    """The subcommands, built from the trainer registry when ``main`` runs."""
+    train = _with_trainers(TrainOptions, "TrainCmd", "hyperparameters", algo=True)
+    sweep = _with_trainers(SweepOptions, "SweepCmd", "settings of every run")
+    experiment_run = _with_trainers(ExperimentRunOptions, "ExperimentRunCmd",
+                                    "settings that replace the set's")
+
+    group = tyro.conf.OmitSubcommandPrefixes[
+        Annotated[ExperimentListCmd, tyro.conf.subcommand("list")]
+        | Annotated[experiment_run, tyro.conf.subcommand("run")]  # type: ignore
+    ]
+    experiment = make_dataclass("ExperimentCmd", [("cmd", group)], bases=(ExperimentGroup,),
+                                frozen=True)
+    return (
+        Annotated[train, tyro.conf.subcommand("train")]  # type: ignore
+        | Annotated[EvalCmd, tyro.conf.subcommand("eval")]
+        | Annotated[ParamsCmd, tyro.conf.subcommand("params")]
+        | Annotated[DemoCmd, tyro.conf.subcommand("demo")]
+        | Annotated[sweep, tyro.conf.subcommand("sweep")]  # type: ignore
+        | Annotated[experiment, tyro.conf.subcommand("experiment")]  # type: ignore
+        | Annotated[ReportCmd, tyro.conf.subcommand("report")]
+        | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
+        | Annotated[RenderCmd, tyro.conf.subcommand("render")]
+    )
 
 
 @dataclass(frozen=True)
@@ -434,7 +537,7 @@ class ReportCmd:
     out: str | None = None
     """Output directory (default RUNS_DIR/report)."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         if not _report_available():
             raise ScnError("scn report needs scn.experiments.report, which this version of scn "
                            "does not have")
@@ -465,7 +568,7 @@ class BenchEnvCmd:
     json: bool = False
     """Print JSON."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.bench import bench_env
 
         r = bench_env(self.env, self.num_envs, self.steps, self.backend, self.seed)
@@ -495,7 +598,7 @@ class BenchPolicyCmd:
     repeats: int = 2000
     """Calls timed."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.bench import bench_policy
 
         r = bench_policy(self.policy, self.obs_dim, self.act_dim, self.batch, self.algo,
@@ -513,7 +616,7 @@ class BenchCmd:
         | Annotated[BenchPolicyCmd, tyro.conf.subcommand("policy")]
     ]
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         self.cmd.run()
 
 
@@ -538,7 +641,7 @@ class RenderCmd:
     max_steps: int | None = None
     """Stop after this many steps (default: the episode's end)."""
 
-    def run(self) -> None:
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.render import render_episode
 
         if (self.run_dir is None) == (not self.random):
@@ -549,19 +652,6 @@ class RenderCmd:
                               max_steps=self.max_steps)
         print(f"{self.out}: {info['steps']} steps, return {info['return']:.1f} "
               f"({info['outcome']})")
-
-
-Command = (
-    Annotated[TrainCmd, tyro.conf.subcommand("train")]
-    | Annotated[EvalCmd, tyro.conf.subcommand("eval")]
-    | Annotated[ParamsCmd, tyro.conf.subcommand("params")]
-    | Annotated[DemoCmd, tyro.conf.subcommand("demo")]
-    | Annotated[SweepCmd, tyro.conf.subcommand("sweep")]
-    | Annotated[ExperimentCmd, tyro.conf.subcommand("experiment")]
-    | Annotated[ReportCmd, tyro.conf.subcommand("report")]
-    | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
-    | Annotated[RenderCmd, tyro.conf.subcommand("render")]
-)
 
 
 def enable_compilation_cache() -> None:
@@ -582,9 +672,10 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``scn`` console script."""
     enable_compilation_cache()
     try:
-        cmd = tyro.cli(Command, args=argv, prog="scn",
+        argv = sys.argv[1:] if argv is None else list(argv)
+        cmd = tyro.cli(commands(), args=argv, prog="scn",
                        description="Structured Control Nets: policies, trainers, experiments.")
-        cmd.run()
+        cmd.run(given_config_flags(argv))
     except ScnError as e:
         print(f"scn: error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -8,17 +8,18 @@ each tenth of the budget.
 
 from __future__ import annotations
 
-import csv
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from scn.envs import env_spaces
 from scn.policies import count_params, make_policy
-from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+from scn.rundir import is_run_dir, read_episodes, run_path
+from scn.trainers import RunSpec, train
+from scn.trainers.ppo import PPOConfig
 
 
 @dataclass(frozen=True)
@@ -39,10 +40,7 @@ class DemoConfig:
 
 def learning_curve(run_dir: Path, total: int, bins: int = 10) -> list[float]:
     """Mean return of the episodes ending in each of ``bins`` equal slices of the budget."""
-    with open(run_dir / "episodes.csv", newline="") as f:
-        rows = [(int(r["timesteps"]), float(r["return"])) for r in csv.DictReader(f)]
-    steps = np.array([s for s, _ in rows])
-    rets = np.array([r for _, r in rows])
+    steps, rets = read_episodes(run_dir)
     curve = []
     for lo, hi in itertools.pairwise(np.linspace(0, total, bins + 1)):
         inside = rets[(steps > lo) & (steps <= hi)]
@@ -54,10 +52,10 @@ def run_demo(cfg: DemoConfig, progress: Callable | None = None) -> list[dict]:
     summaries = []
     obs_space, act_space = env_spaces(cfg.env)
     for policy in cfg.policies:
-        out = Path(cfg.out) / cfg.env / "ppo" / policy / f"seed-{cfg.seed}"
+        out = Path(cfg.out) / run_path(cfg.env, "ppo", policy, cfg.seed)
         print(f"training {policy} on {cfg.env} for {cfg.total_timesteps} steps -> {out}")
-        summary = train_ppo(RunSpec(cfg.env, policy, cfg.seed, cfg.total_timesteps), PPOConfig(),
-                            str(out), resume=(out / "config.json").exists(), progress=progress)
+        summary = asdict(train(RunSpec(cfg.env, policy, cfg.seed, cfg.total_timesteps),
+                               PPOConfig(), str(out), resume=is_run_dir(out), progress=progress))
         n = count_params(make_policy(policy, "ppo", obs_space, act_space))
         summaries.append({**summary, "params": n.network, "run_dir": str(out),
                           "curve": learning_curve(out, summary["timesteps"])})

@@ -1,8 +1,12 @@
 """The one exception type the CLI turns into a one-line message and exit code 2."""
 
 
-class ScnError(ValueError):
-    """Bad user input or a missing optional dependency; the message says what is accepted."""
+class ScnError(Exception):
+    """Bad user input or a missing optional dependency; the message says what is accepted.
+
+    Not a ValueError: argument parsers (tyro) wrap ValueErrors raised while they build configs in
+    their own multi-line report, and this one must reach the CLI's one-line handler as it is.
+    """
 
 
 def require(module: str, extra: str, what: str) -> None:

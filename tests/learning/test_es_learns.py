@@ -8,15 +8,15 @@ the final deterministic policy averages at least 900 over 5 evaluation episodes.
 import pytest
 
 from scn.evaluate import evaluate, load_run
-from scn.trainers.es import ESConfig, train_es
-from scn.trainers.ppo import RunSpec
+from scn.trainers import RunSpec, train
+from scn.trainers.es import ESConfig
 
 
 @pytest.mark.parametrize(("policy", "population", "seed", "steps"),
                          [("linear", 20, 1, 150_000), ("scn-16", 40, 2, 250_000)])
 def test_es_solves_inverted_pendulum(tmp_path, policy, population, seed, steps):
     out = tmp_path / policy
-    train_es(RunSpec("InvertedPendulum-v5", policy, seed, steps, checkpoint_every=100),
+    train(RunSpec("InvertedPendulum-v5", policy, seed, steps, checkpoint_every=100),
              ESConfig(population=population), str(out))
     trained, config = load_run(out)
     result = evaluate(trained, config["env_id"], episodes=5, seed=100)

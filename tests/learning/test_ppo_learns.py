@@ -13,15 +13,16 @@ x 4 epochs, learning rate 1e-3. Measured (seeds 1-3): the argmax policy averages
 import pytest
 
 from scn.evaluate import evaluate, load_run
-from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+from scn.trainers import RunSpec, train
+from scn.trainers.ppo import PPOConfig
 
 
 @pytest.mark.parametrize("policy", ["scn-16", "mlp-64"])
 def test_ppo_solves_inverted_pendulum(tmp_path, policy):
     out = tmp_path / policy
-    summary = train_ppo(RunSpec("InvertedPendulum-v5", policy, 1, 40960, checkpoint_every=100),
+    summary = train(RunSpec("InvertedPendulum-v5", policy, 1, 40960, checkpoint_every=100),
                         PPOConfig(), str(out))
-    assert summary["timesteps"] == 40960
+    assert summary.timesteps == 40960
     trained, config = load_run(out)
     result = evaluate(trained, config["env_id"], episodes=5, seed=100)
     assert result.mean >= 900, result.returns
@@ -32,7 +33,7 @@ def test_ppo_solves_cartpole(tmp_path, policy):
     out = tmp_path / policy
     cfg = PPOConfig(num_envs=4, num_steps=256, num_minibatches=4, update_epochs=4,
                     learning_rate=1e-3)
-    train_ppo(RunSpec("CartPole-v1", policy, 1, 32768, checkpoint_every=100), cfg, str(out))
+    train(RunSpec("CartPole-v1", policy, 1, 32768, checkpoint_every=100), cfg, str(out))
     trained, config = load_run(out)
     result = evaluate(trained, config["env_id"], episodes=5, seed=100)
     assert result.mean >= 400, result.returns

@@ -10,12 +10,11 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import sigkill_after_rows
 from scn.errors import ScnError
 from scn.evaluate import evaluate, load_run
 from scn.policies import read_policy_file
-from scn.trainers.es import ESConfig, train_es
-from scn.trainers.ppo import RunSpec
+from scn.trainers import RunSpec, train
+from scn.trainers.es import ESConfig
 
 RUN = RunSpec("Hopper-v5", "scn-16", 7, 3000, checkpoint_every=1)
 CFG = ESConfig(population=8, obs_norm_prob=0.5)
@@ -34,14 +33,14 @@ def assert_same_run(a, b):
 @pytest.fixture(scope="module")
 def serial_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("es") / "serial"
-    summary = train_es(RUN, CFG, str(out))
-    assert summary["generations"] >= 3 and summary["timesteps"] >= 3000
+    summary = train(RUN, CFG, str(out))
+    assert summary.extra["generations"] >= 3 and summary.timesteps >= 3000
     return out
 
 
 def test_process_evaluator_matches_serial(serial_run, tmp_path):
     out = tmp_path / "process"
-    train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="process", num_workers=2),
+    train(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="process", num_workers=2),
              str(out))
     assert_same_run(serial_run, out)
 
@@ -57,7 +56,7 @@ def test_ray_evaluator_matches_serial_despite_a_worker_death(serial_run, tmp_pat
     monkeypatch.setenv(KILL_FILE_ENV, str(kill_file))
     out = tmp_path / "ray"
     try:
-        train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="ray", num_workers=2),
+        train(RUN, ESConfig(population=8, obs_norm_prob=0.5, evaluator="ray", num_workers=2),
                  str(out))
     finally:
         ray.shutdown()
@@ -69,7 +68,7 @@ def test_es_run_directory(serial_run):
     summary = json.loads((serial_run / "summary.json").read_text())
     assert summary["algo"] == "es" and summary["episodes"] == 8 * summary["generations"]
     rows = (serial_run / "progress.csv").read_text().splitlines()
-    assert rows[0].startswith("generation,timesteps,episodes,pop_return_mean")
+    assert rows[0].startswith("generation,timesteps,episodes,ep_return_mean,pop_return_mean")
     assert len(rows) == 1 + summary["generations"]
     policy, config = load_run(serial_run)
     assert policy.policy.head == "deterministic" and policy.obs_clip == 5.0
@@ -84,7 +83,7 @@ def scn_es(out, extra=()):
             "--no-progress", *extra]
 
 
-def test_es_sigkill_then_resume_is_identical(tmp_path):
+def test_es_sigkill_then_resume_is_identical(tmp_path, sigkill_after_rows):
     ref = tmp_path / "ref"
     assert subprocess.run(scn_es(ref), capture_output=True, timeout=300).returncode == 0
     out = tmp_path / "killed"
@@ -98,17 +97,26 @@ def test_es_sigkill_then_resume_is_identical(tmp_path):
         {k: v for k, v in s2.items() if k not in drop}
 
 
-@pytest.mark.parametrize(("cfg", "fragment"), [
-    (ESConfig(population=7), "even"),
-    (ESConfig(population=0), "even"),
-    (ESConfig(num_workers=0, evaluator="process"), "at least 1"),
-    (ESConfig(sigma=0.0), "sigma must be positive"),
-    (ESConfig(sigma=-1.0), "sigma must be positive"),
-    (ESConfig(episodes=0), "episodes must be at least 1"),
+@pytest.mark.parametrize(("settings", "fragment"), [
+    ({"population": 7}, "population must be even"),
+    ({"population": 0}, "population must be an integer of at least 1"),
+    ({"num_workers": 0, "evaluator": "process"}, "num_workers must be an integer of at least 1"),
+    ({"sigma": 0.0}, "sigma must be finite and positive"),
+    ({"sigma": -1.0}, "sigma must be finite and positive"),
+    ({"sigma": float("nan")}, "sigma must be finite and positive"),
+    ({"episodes": 0}, "episodes must be an integer of at least 1"),
+    ({"obs_norm_prob": 2.0}, r"obs_norm_prob must be finite and in \[0, 1\]"),
+    ({"evaluator": "jax"}, "backend 'jax'"),
 ])
-def test_bad_es_config(tmp_path, cfg, fragment):
+def test_bad_es_config_is_refused_on_construction(settings, fragment):
     with pytest.raises(ScnError, match=fragment):
-        train_es(RUN, cfg, str(tmp_path / "bad"))
+        ESConfig(**settings)
+
+
+def test_es_backend_jax_needs_a_jax_env(tmp_path):
+    with pytest.raises(ScnError, match="JAX-native"):
+        train(RunSpec("Hopper-v5", "scn-16", 7, 3000, "jax"), ESConfig(population=8),
+              str(tmp_path / "bad"))
     assert not (tmp_path / "bad").exists()
 
 
@@ -127,8 +135,8 @@ def test_episodes_per_member_average_the_same_members(tmp_path, monkeypatch):
 
     monkeypatch.setattr(es, "make_evaluator", lambda cfg, env_id, spec: Recording(env_id, spec))
     out = tmp_path / "two"
-    summary = train_es(RUN, ESConfig(population=8, obs_norm_prob=0.5, episodes=2), str(out))
-    assert len(played) == 2 * summary["generations"]
+    summary = train(RUN, ESConfig(population=8, obs_norm_prob=0.5, episodes=2), str(out))
+    assert len(played) == 2 * summary.extra["generations"]
     with open(out / "progress.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     for g, row in enumerate(rows):
@@ -136,15 +144,15 @@ def test_episodes_per_member_average_the_same_members(tmp_path, monkeypatch):
         np.testing.assert_array_equal(first.noise_seeds, second.noise_seeds)
         assert not np.array_equal(first.episode_seeds, second.episode_seeds)
         assert float(row["pop_return_max"]) == pytest.approx(((a.returns + b.returns) / 2).max())
-    assert summary["episodes"] == 2 * 8 * summary["generations"]
-    assert summary["timesteps"] == sum(int(res.lengths.sum()) for _, res in played)
+    assert summary.episodes == 2 * 8 * summary.extra["generations"]
+    assert summary.timesteps == sum(int(res.lengths.sum()) for _, res in played)
 
 
 def test_ray_address_that_does_not_answer(tmp_path):
     pytest.importorskip("ray")
     start = time.time()
     with pytest.raises(ScnError, match="does not answer"):
-        train_es(RUN, ESConfig(population=8, evaluator="ray", ray_address="127.0.0.1:1"),
+        train(RUN, ESConfig(population=8, evaluator="ray", ray_address="127.0.0.1:1"),
                  str(tmp_path / "ray"))
     assert time.time() - start < 30
 

@@ -2,7 +2,6 @@
 
 import csv
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -11,19 +10,16 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from conftest import sigkill_after_rows
 from scn.errors import ScnError
 from scn.evaluate import evaluate, load_run
 from scn.policies import read_policy_file
-from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+from scn.trainers import RunSpec, train
+from scn.trainers.ppo import PPOConfig
 
 SMALL = PPOConfig(num_steps=256, num_minibatches=4, update_epochs=2)
 TIMING = ("wall_time_s", "steps_per_second")
 
 
-def scn_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "scn.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
 
 
 def train_args(out, steps=2048, extra=()):
@@ -50,7 +46,7 @@ def policy_arrays(path: Path) -> list[np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
+def reference_run(tmp_path_factory, scn_cli):
     out = tmp_path_factory.mktemp("ref") / "run"
     res = scn_cli(*train_args(out))
     assert res.returncode == 0, res.stderr
@@ -82,14 +78,14 @@ def test_run_directory_contents(reference_run):
 
 def test_same_seed_same_episodes(reference_run, tmp_path):
     out = tmp_path / "again"
-    train_ppo(RunSpec("Hopper-v5", "scn-16", 3, 2048, checkpoint_every=1), SMALL, str(out))
+    train(RunSpec("Hopper-v5", "scn-16", 3, 2048, checkpoint_every=1), SMALL, str(out))
     assert (out / "episodes.csv").read_bytes() == (reference_run / "episodes.csv").read_bytes()
     other = tmp_path / "other-seed"
-    train_ppo(RunSpec("Hopper-v5", "scn-16", 4, 2048, checkpoint_every=1), SMALL, str(other))
+    train(RunSpec("Hopper-v5", "scn-16", 4, 2048, checkpoint_every=1), SMALL, str(other))
     assert (other / "episodes.csv").read_bytes() != (reference_run / "episodes.csv").read_bytes()
 
 
-def test_sigkill_then_resume_is_identical(reference_run, tmp_path):
+def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigkill_after_rows):
     out = tmp_path / "killed"
     sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out)], out, rows=3)
     res = scn_cli(*train_args(out, extra=("--resume",)))
@@ -103,7 +99,7 @@ def test_sigkill_then_resume_is_identical(reference_run, tmp_path):
     assert untimed(s_out) == untimed(s_ref)
 
 
-def test_existing_directory_is_refused(reference_run):
+def test_existing_directory_is_refused(reference_run, scn_cli):
     before = {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()}
     res = scn_cli(*train_args(reference_run))
     assert res.returncode == 2
@@ -111,33 +107,33 @@ def test_existing_directory_is_refused(reference_run):
     assert {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()} == before
 
 
-def test_resume_with_other_settings_is_refused(reference_run):
+def test_resume_with_other_settings_is_refused(reference_run, scn_cli):
     res = scn_cli(*train_args(reference_run, steps=4096, extra=("--resume",)))
     assert res.returncode == 2 and "total_timesteps: 2048 there, 4096 now" in res.stderr
 
 
-def test_resume_of_finished_run_changes_nothing(reference_run):
+def test_resume_of_finished_run_changes_nothing(reference_run, scn_cli):
     before = (reference_run / "summary.json").read_bytes()
     res = scn_cli(*train_args(reference_run, extra=("--resume",)))
     assert res.returncode == 0
     assert (reference_run / "summary.json").read_bytes() == before
 
 
-def test_corrupt_checkpoint_on_resume(tmp_path):
+def test_corrupt_checkpoint_on_resume(tmp_path, scn_cli):
     out = tmp_path / "corrupt"
     spec = RunSpec("Pendulum-v1", "linear", 0, 1024, checkpoint_every=1)
     # a partial run: stop it after two iterations by raising from the progress callback
     def stop(info):
-        if info["timesteps"] >= 512:
+        if info.timesteps >= 512:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train_ppo(spec, SMALL, str(out), progress=stop)
+        train(spec, SMALL, str(out), progress=stop)
     ckpt = out / "checkpoints" / "latest.ckpt"
     ckpt.write_bytes(ckpt.read_bytes()[:100])
     snapshot = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     with pytest.raises(ScnError, match="corrupt or truncated"):
-        train_ppo(spec, SMALL, str(out), resume=True)
+        train(spec, SMALL, str(out), resume=True)
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == snapshot
     res = scn_cli("train", "--env", "Pendulum-v1", "--policy", "linear", "--seed", "0",
                   "--total-timesteps", "1024", "--out", str(out), "--checkpoint-every", "1",
@@ -170,7 +166,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
     out = tmp_path / "nan"
     spec = RunSpec("ScnTest/NanReward-v0", "linear", 0, 2048, checkpoint_every=1)
     with pytest.raises(ScnError, match="NaN") as err:
-        train_ppo(spec, SMALL, str(out))
+        train(spec, SMALL, str(out))
     assert "last good checkpoint" in str(err.value)
     doc = serialization.msgpack_restore((out / "checkpoints" / "latest.ckpt").read_bytes())
     assert doc["timesteps"] == 512  # iterations 1-2 were good; iteration 3 saw NaN rewards
@@ -180,7 +176,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
 @pytest.mark.parametrize("args", [["--total-timesteps", "0"], ["--seed", "-1"],
                                   ["--env", "HalfCheetah-v9"], ["--policy", "scn-0"],
                                   ["--ppo.num-minibatches", "7"], ["--algo", "acktr"]])
-def test_bad_train_input(tmp_path, args):
+def test_bad_train_input(tmp_path, args, scn_cli):
     out = tmp_path / "bad"
     base = {"--env": "Pendulum-v1", "--total-timesteps": "512", "--seed": "0",
             "--policy": "scn-16", "--ppo.num-minibatches": "4"}
@@ -193,7 +189,7 @@ def test_bad_train_input(tmp_path, args):
     assert not out.exists()
 
 
-def test_eval_views_and_noise(reference_run):
+def test_eval_views_and_noise(reference_run, scn_cli):
     policy, config = load_run(reference_run)
     clean = evaluate(policy, config["env_id"], episodes=3, seed=0)
     again = evaluate(policy, config["env_id"], episodes=3, seed=0)
@@ -213,12 +209,12 @@ def test_eval_views_and_noise(reference_run):
     (["--episodes", "0"], "at least 1"),
     (["--action-noise", "-1"], "non-negative"),
 ])
-def test_bad_eval_input(reference_run, args, fragment):
+def test_bad_eval_input(reference_run, args, fragment, scn_cli):
     res = scn_cli("eval", str(reference_run), *args)
     assert res.returncode == 2 and fragment in res.stderr
 
 
-def test_eval_of_missing_run(tmp_path):
+def test_eval_of_missing_run(tmp_path, scn_cli):
     res = scn_cli("eval", str(tmp_path))
     assert res.returncode == 2 and "not a run directory" in res.stderr
 
@@ -229,11 +225,11 @@ def test_envpool_backend_trains_and_resumes(tmp_path):
     spec = RunSpec("Hopper-v5", "scn-16", 0, 1024, backend="envpool", checkpoint_every=1)
 
     def stop(info):
-        if info["timesteps"] >= 512:
+        if info.timesteps >= 512:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train_ppo(spec, SMALL, str(out), progress=stop)
-    summary = train_ppo(spec, SMALL, str(out), resume=True)  # episodes in progress restart
-    assert summary["timesteps"] == 1024 and summary["episodes"] > 0
+        train(spec, SMALL, str(out), progress=stop)
+    summary = train(spec, SMALL, str(out), resume=True)  # episodes in progress restart
+    assert summary.timesteps == 1024 and summary.episodes > 0
     assert len(progress_rows(out)) == 4

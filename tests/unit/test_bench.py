@@ -4,11 +4,13 @@ import json
 
 import pytest
 
-from scn.cli import main
 from scn.bench import bench_env
-from scn.envs.jax_envs import register_jax_env
+from scn.cli import main
 
-register_jax_env("scn-test/PointMass-v0", "jax_toy_env:make_point_mass")
+
+@pytest.fixture(autouse=True)
+def _point_mass_registered(point_mass):
+    """The tests here use the point-mass env of conftest.py."""
 
 
 def test_bench_jax_env_counts_batched_steps():

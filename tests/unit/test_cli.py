@@ -10,13 +10,8 @@ import pytest
 from scn.cli import main
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "scn.cli", *args], capture_output=True, text=True,
-                          timeout=120)
-
-
-def test_help_lists_subcommands():
-    res = run_cli("--help")
+def test_help_lists_subcommands(scn_cli):
+    res = scn_cli("--help")
     assert res.returncode == 0
     assert "params" in res.stdout and "demo" in res.stdout
 
@@ -66,8 +61,8 @@ def test_params_discrete(capsys):
         (["--policy", "scn-16", "--obs-dim", "3", "--act-dim", "0"], "positive"),
     ],
 )
-def test_bad_input_one_line_exit_2(args, fragment):
-    res = run_cli("params", *args)
+def test_bad_input_one_line_exit_2(args, fragment, scn_cli):
+    res = scn_cli("params", *args)
     assert res.returncode == 2, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith("scn: error:")]
     assert len(lines) == 1 and fragment in lines[0], res.stderr

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from scn.envs import make_env
-from scn.errors import ScnError
 from scn.envs.vector import GymnasiumEnvs, make_host_envs
+from scn.errors import ScnError
 
 
 def drive(envs, actions):

@@ -1,22 +1,27 @@
-"""The XLA collectors (PPO --backend jax, ES --es.evaluator jax) and the Gymnasium faces of
-JAX-native envs, on a tiny functional env (tests/jax_toy_env.py)."""
+"""The XLA collectors (PPO and ES with backend jax) and the Gymnasium faces of
+JAX-native envs, on a tiny functional env (conftest.py)."""
 
 import json
+from dataclasses import replace
 
 import gymnasium as gym
 import jax
 import numpy as np
 import pytest
 
-from scn.envs.jax_envs import register_jax_env
 from scn.errors import ScnError
 from scn.policies import ravel
+from scn.trainers import RunSpec, train
 from scn.trainers.es import ESConfig, make_evaluator
 from scn.trainers.evaluators import Task
-from scn.trainers.ppo import PPOConfig, RunSpec, train_ppo
+from scn.trainers.ppo import PPOConfig
 
 ENV = "scn-test/PointMass-v0"
-register_jax_env(ENV, "jax_toy_env:make_point_mass")
+
+
+@pytest.fixture(autouse=True)
+def _point_mass_registered(point_mass):
+    """The tests here use the point-mass env of conftest.py."""
 CFG = PPOConfig(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=2)
 
 
@@ -63,10 +68,10 @@ def test_vector_env_reports_the_final_observation_of_finished_episodes():
 
 def test_ppo_jax_backend_runs_and_is_deterministic(tmp_path):
     run = RunSpec(ENV, "scn-16", 1, 4 * CFG.batch_size, "jax", checkpoint_every=1)
-    a = train_ppo(run, CFG, str(tmp_path / "a"))
-    b = train_ppo(run, CFG, str(tmp_path / "b"))
-    assert a["timesteps"] == 4 * CFG.batch_size and a["episodes"] > 0 and a == {
-        **b, "wall_time_s": a["wall_time_s"], "steps_per_second": a["steps_per_second"]}
+    a = train(run, CFG, str(tmp_path / "a"))
+    b = train(run, CFG, str(tmp_path / "b"))
+    assert a.timesteps == 4 * CFG.batch_size and a.episodes > 0
+    assert a == replace(b, wall_time_s=a.wall_time_s, steps_per_second=a.steps_per_second)
     assert (tmp_path / "a/episodes.csv").read_text() == (tmp_path / "b/episodes.csv").read_text()
     rows = (tmp_path / "a/episodes.csv").read_text().splitlines()[1:]
     assert all(int(r.split(",")[2]) <= 50 for r in rows)  # lengths within the time limit
@@ -74,47 +79,48 @@ def test_ppo_jax_backend_runs_and_is_deterministic(tmp_path):
 
 def test_ppo_jax_backend_resumes_exactly(tmp_path):
     run = RunSpec(ENV, "mlp-64", 2, 6 * CFG.batch_size, "jax", checkpoint_every=2)
-    full = train_ppo(run, CFG, str(tmp_path / "full"))
+    full = train(run, CFG, str(tmp_path / "full"))
 
     def crash(info):
-        if info["timesteps"] >= 3 * CFG.batch_size:  # one iteration past the 2nd checkpoint
+        if info.timesteps >= 3 * CFG.batch_size:  # one iteration past the 2nd checkpoint
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train_ppo(run, CFG, str(tmp_path / "cut"), progress=crash)
+        train(run, CFG, str(tmp_path / "cut"), progress=crash)
     assert not (tmp_path / "cut/summary.json").exists()
-    resumed = train_ppo(run, CFG, str(tmp_path / "cut"), resume=True)
+    resumed = train(run, CFG, str(tmp_path / "cut"), resume=True)
     for k in ("timesteps", "episodes", "final_reward", "average_episodic_reward"):
-        assert resumed[k] == full[k]
+        assert getattr(resumed, k) == getattr(full, k)
     assert (tmp_path / "cut/episodes.csv").read_text() == \
         (tmp_path / "full/episodes.csv").read_text()
     assert (tmp_path / "cut/policy.scn").read_bytes() == (tmp_path / "full/policy.scn").read_bytes()
 
 
 def test_ppo_jax_backend_learns_point_mass(tmp_path):
-    s = train_ppo(RunSpec(ENV, "scn-16", 1, 100_000, "jax"),
-                  PPOConfig(num_envs=16, num_steps=128, num_minibatches=4, update_epochs=4),
+    s = train(RunSpec(ENV, "scn-16", 1, 100_000, "jax"),
+              PPOConfig(num_envs=16, num_steps=128, num_minibatches=4, update_epochs=4),
                   str(tmp_path / "run"))
     # a random policy scores about -50 (|x| ~ 1 for 50 steps); reaching the origin scores > -10
     rets = [float(r.split(",")[1]) for r in
             (tmp_path / "run/episodes.csv").read_text().splitlines()[1:]]
-    print(np.mean(rets[:100]), s["final_reward"])
-    assert np.mean(rets[:100]) < -35 and s["final_reward"] > -20
+    print(np.mean(rets[:100]), s.final_reward)
+    assert np.mean(rets[:100]) < -35 and s.final_reward > -20
 
 
 def test_jax_backend_needs_a_jax_env(tmp_path):
     with pytest.raises(ScnError, match="JAX-native"):
-        train_ppo(RunSpec("InvertedPendulum-v5", "scn-16", 1, 1000, "jax"), CFG,
-                  str(tmp_path / "x"))
+        train(RunSpec("InvertedPendulum-v5", "scn-16", 1, 1000, "jax"), CFG,
+              str(tmp_path / "x"))
     with pytest.raises(ScnError, match="JAX-native"):
-        make_evaluator(ESConfig(evaluator="jax"), "InvertedPendulum-v5", "scn-16")
+        make_evaluator(RunSpec("InvertedPendulum-v5", "scn-16", 1, 1000, "jax"), ESConfig())
     assert not (tmp_path / "x").exists()
 
 
 def test_es_jax_evaluator_matches_serial():
     results = {}
     for name in ("serial", "jax"):
-        ev = make_evaluator(ESConfig(population=8, evaluator=name), ENV, "scn-16")
+        backend = "jax" if name == "jax" else "gymnasium"
+        ev = make_evaluator(RunSpec(ENV, "scn-16", 1, 1000, backend), ESConfig(population=8))
         policy = ev.runner.policy if name == "serial" else ev.policy
         theta = np.asarray(ravel(policy.init(jax.random.key(0)))[0], np.float32)
         record = np.array([1, 0, 0, 1, 0, 0, 0, 1], bool)

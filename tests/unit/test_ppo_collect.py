@@ -7,8 +7,8 @@ import jax
 import numpy as np
 import pytest
 
-from scn.policies import make_policy
 from scn.envs.vector import make_host_envs
+from scn.policies import make_policy
 from scn.trainers.ppo import HostAgent, PPOConfig, collect
 
 

@@ -1,12 +1,22 @@
-"""Environments: Gymnasium ids behind one ``make_env``, and our JAX-native driving envs.
+"""Environments: Gymnasium ids behind one ``make_env`` (env families), host vector envs, and our
+JAX-native driving envs.
 
 Importing this package registers the JAX-native ids (``scn/UnprotectedLeftTurn-v0``,
 ``scn/Merge-v0``) with Gymnasium, so ``gymnasium.make`` and ``gymnasium.make_vec`` know them.
 """
 
 from scn.envs.jax_envs import is_jax_env, jax_env_ids, make_jax_env, register_all
-from scn.envs.make import check_env_id, env_spaces, make_env
+from scn.envs.make import (
+    FAMILIES,
+    EnvFamily,
+    check_env_id,
+    env_spaces,
+    family_of,
+    make_env,
+    register_family,
+)
 
 register_all()
 
-__all__ = ["check_env_id", "env_spaces", "is_jax_env", "jax_env_ids", "make_env", "make_jax_env"]
+__all__ = ["FAMILIES", "EnvFamily", "check_env_id", "env_spaces", "family_of", "is_jax_env",
+           "jax_env_ids", "make_env", "make_jax_env", "register_family"]

@@ -24,15 +24,17 @@ import numpy as np
 
 from scn.errors import ScnError
 
-# env id -> (factory, keyword arguments); factories are imported lazily (JAX is not free to load)
-_REGISTRY: dict[str, tuple[str, dict[str, Any]]] = {
+# env id -> (factory, keyword arguments); "module:function" factories are imported lazily (JAX is
+# not free to load)
+_REGISTRY: dict[str, tuple[str | Callable, dict[str, Any]]] = {
     "scn/UnprotectedLeftTurn-v0": ("scn.envs.driving:make_driving_env", {"scenario": "left_turn"}),
     "scn/Merge-v0": ("scn.envs.driving:make_driving_env", {"scenario": "merge"}),
 }
 
 
-def register_jax_env(env_id: str, factory: str, **kwargs: Any) -> None:
-    """Add a JAX-native env id (``factory``: ``"module:function"``); registers it with Gymnasium."""
+def register_jax_env(env_id: str, factory: str | Callable, **kwargs: Any) -> None:
+    """Add a JAX-native env id (``factory``: a function or ``"module:function"``) and register it
+    with Gymnasium."""
     _REGISTRY[env_id] = (factory, kwargs)
     _gym_register(env_id)
 
@@ -51,9 +53,10 @@ def make_jax_env(env_id: str, **overrides: Any):
         raise ScnError(f"{env_id!r} is not a JAX-native env: accepted: {', '.join(jax_env_ids())}")
     import importlib
 
-    target, kwargs = _REGISTRY[env_id]
-    module, name = target.split(":")
-    factory: Callable = getattr(importlib.import_module(module), name)
+    factory, kwargs = _REGISTRY[env_id]
+    if isinstance(factory, str):
+        module, name = factory.split(":")
+        factory = getattr(importlib.import_module(module), name)
     return factory(**{**kwargs, **overrides})
 
 

@@ -1,52 +1,53 @@
-"""One place that turns an env id into a Gymnasium env, with clear errors.
+"""One place that turns an env id into a Gymnasium env: env families, with clear errors.
 
-Unknown ids get the closest registered ids; ids whose simulator is an optional dependency (MuJoCo,
-ALE) get the pip extra to install.
+An ``EnvFamily`` says how its ids are recognised, which module and pip extra its simulator needs,
+how its ids are registered with Gymnasium, and what is done to each env made (setup, wrappers).
+``make_env``, the vector envs (``scn.envs.vector``) and the missing-extra messages all read
+``FAMILIES``; a new family (a PyBullet port, Atari preprocessing) is one ``register_family``
+call. Ids of no family are plain Gymnasium ids (classic control, anything the user registered).
 """
 
 from __future__ import annotations
 
 import difflib
+import importlib
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import gymnasium as gym
 
 from scn.errors import ScnError, require
 
-# Env-id prefixes / names whose simulator comes from an optional extra: (module, extra).
-_OPTIONAL = {
-    "ALE/": ("ale_py", "atari"),
-}
+
+@dataclass(frozen=True)
+class EnvFamily:
+    """A family of env ids that share a simulator."""
+
+    name: str
+    matches: Callable[[str], bool]
+    """Whether an env id belongs to the family (checked before the id is known to Gymnasium)."""
+    module: str | None = None
+    """The module the simulator needs (None: nothing beyond the base install)."""
+    extra: str | None = None
+    """The ``scn`` pip extra that installs ``module``."""
+    register: Callable[[], None] | None = None
+    """Registers the family's ids with Gymnasium (called before each lookup; must be idempotent)."""
+    setup: Callable[[], None] | None = None
+    """Called before each env is made (process-wide settings of the simulator)."""
+    wrap: Callable[[gym.Env], gym.Env] | None = None
+    """Wrappers every env of the family gets."""
+
+    def prepare(self, env_id: str) -> None:
+        """Import the simulator (or say which extra installs it) and register the ids."""
+        if self.module is not None:
+            require(self.module, self.extra or "dev", env_id)
+        if self.register is not None:
+            self.register()
+
+
 _MUJOCO_NAMES = ("Ant", "HalfCheetah", "Hopper", "Humanoid", "HumanoidStandup", "InvertedPendulum",
                  "InvertedDoublePendulum", "Pusher", "Reacher", "Swimmer", "Walker2d")
-
-
-def _register_optional(env_id: str) -> None:
-    if env_id.startswith("ALE/"):
-        require("ale_py", "atari", env_id)
-        import ale_py
-
-        gym.register_envs(ale_py)
-
-
-def _needed_extra(env_id: str) -> tuple[str, str] | None:
-    for prefix, need in _OPTIONAL.items():
-        if env_id.startswith(prefix):
-            return need
-    if env_id.split("-v")[0] in _MUJOCO_NAMES:
-        return ("mujoco", "mujoco")
-    return None
-
-
-def check_env_id(env_id: str) -> None:
-    """Raise a ScnError for an unknown env id, naming the closest known ids."""
-    _register_optional(env_id)
-    if env_id in gym.registry:
-        return
-    close = difflib.get_close_matches(env_id, list(gym.registry), n=4, cutoff=0.5)
-    hint = f"; did you mean {', '.join(close)}?" if close else \
-        "; see gymnasium.pprint_registry() for the registered ids"
-    raise ScnError(f"unknown env id {env_id!r}{hint}")
 
 
 def _quiet_mujoco() -> None:
@@ -65,20 +66,64 @@ def _quiet_mujoco() -> None:
     mujoco.set_mju_user_warning(handler)
 
 
+def _register_ale() -> None:
+    gym.register_envs(importlib.import_module("ale_py"))
+
+
+def _register_driving() -> None:
+    from scn.envs.jax_envs import register_all
+
+    register_all()
+
+
+FAMILIES: list[EnvFamily] = [
+    EnvFamily("mujoco", lambda i: i.split("-v")[0] in _MUJOCO_NAMES, module="mujoco",
+              extra="mujoco", setup=_quiet_mujoco),
+    EnvFamily("driving", lambda i: i.startswith("scn/"), register=_register_driving),
+    EnvFamily("ale", lambda i: i.startswith("ALE/"), module="ale_py", extra="atari",
+              register=_register_ale),
+]
+
+
+def register_family(family: EnvFamily) -> EnvFamily:
+    """Add a family, or replace the one of the same name; it is matched before the built-ins."""
+    FAMILIES[:] = [family, *(f for f in FAMILIES if f.name != family.name)]
+    return family
+
+
+def family_of(env_id: str) -> EnvFamily | None:
+    """The family an env id belongs to (None: a plain Gymnasium id)."""
+    return next((f for f in FAMILIES if f.matches(env_id)), None)
+
+
+def check_env_id(env_id: str) -> EnvFamily | None:
+    """Raise a ScnError for an unknown env id (naming the closest known ids) or one whose
+    simulator is not installed (naming the extra); returns its family."""
+    family = family_of(env_id)
+    if family is not None:
+        family.prepare(env_id)
+    if env_id in gym.registry:
+        return family
+    close = difflib.get_close_matches(env_id, list(gym.registry), n=4, cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else \
+        "; see gymnasium.pprint_registry() for the registered ids"
+    raise ScnError(f"unknown env id {env_id!r}{hint}")
+
+
 def make_env(env_id: str, **kwargs) -> gym.Env:
-    """``gymnasium.make`` with clear one-line errors for unknown ids and missing extras."""
-    check_env_id(env_id)
-    need = _needed_extra(env_id)
-    if need is not None:
-        require(*need, env_id)
-        if need[0] == "mujoco":
-            _quiet_mujoco()
+    """``gymnasium.make`` with the family's setup and wrappers, and one-line errors."""
+    family = check_env_id(env_id)
+    if family is not None and family.setup is not None:
+        family.setup()
     try:
-        return gym.make(env_id, **kwargs)
+        env = gym.make(env_id, **kwargs)
     except gym.error.DependencyNotInstalled as e:
-        extra = need[1] if need else "dev"
+        extra = family.extra if family is not None and family.extra else "dev"
         raise ScnError(f"{env_id} needs an optional dependency that is not installed ({e}): "
                        f"pip install 'scn[{extra}]'") from e
+    if family is not None and family.wrap is not None:
+        env = family.wrap(env)
+    return env
 
 
 def env_spaces(env_id: str) -> tuple[gym.Space, gym.Space]:

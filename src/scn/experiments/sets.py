@@ -3,7 +3,8 @@
 The paper (Section 5) runs seven sets; here they are ``scn-vs-mlp`` (sets 1 and 5),
 ``robustness`` (2), ``ablation`` (3), ``learned-structure`` (4), ``driving`` (6), ``atari`` (7)
 and ``locomotor`` (the Locomotor Net case study, Section 6). Defaults are the paper's: 2M env
-steps per run and seeds 1..5 (Atari: 10M steps, seeds 0..2), trainer settings of DESIGN section 4.
+steps per run and seeds 1..5 (Atari: 10M steps, seeds 0..2), each trainer's defaults (Baselines
+ppo2 for PPO, the paper's sigma and learning rate for ES) unless a set says otherwise.
 
 Cells are ordered seed-major (every policy and env of seed 1 first), so a sweep stopped early
 already holds complete comparisons for its first seeds.
@@ -22,14 +23,8 @@ from types import MappingProxyType
 from typing import Any
 
 from scn.errors import ScnError
-from scn.experiments.sweep import (
-    ALGOS,
-    Cell,
-    Evaluation,
-    Sweep,
-    non_default_fields,
-    with_overrides,
-)
+from scn.experiments.sweep import Cell, Evaluation, Sweep, with_overrides
+from scn.trainers import get_trainer, trainers
 from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig
 
@@ -57,7 +52,7 @@ DRIVING_PPO = PPOConfig(num_envs=256, num_steps=32, num_minibatches=4, update_ep
 # pairs) per generation: every member plays one episode of random traffic, so the fitness is
 # noisy. Seed-2 evaluations with 60 / 120 members: merge SCN-16 9 / 134, left turn SCN-16
 # 47 / 71, MLP-64 37 / 50 (30 members: merge -48).
-DRIVING_ES = ESConfig(evaluator="jax", population=120)
+DRIVING_ES = ESConfig(population=120)
 # the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
 ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
                                "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")
@@ -68,26 +63,21 @@ PAPER_SIZES: tuple[int, ...] = (64, 32, 16, 8, 4)
 NOISE_LEVELS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.5, 1.0)
 EVAL_EPISODES = 10
 
-# Baselines ppo2's Atari settings (DESIGN section 4); no VecNormalize on Atari
+# Baselines ppo2's Atari settings (ppo2/run_atari.py of early 2018); no VecNormalize on Atari
 ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
                       learning_rate=2.5e-4, clip_coef=0.1, ent_coef=0.01, norm_obs=False,
                       norm_reward=False)
 
-Overrides = PPOConfig | ESConfig | Mapping[str, Any] | None
+# ``{algo: {field: value}}``: settings that replace the set's for every run of that trainer
+Overrides = Mapping[str, Mapping[str, Any]] | None
 
 
 # -- shared grid building ----------------------------------------------------------------------
-def _config(base: PPOConfig | ESConfig, overrides: Overrides):
-    """``base`` with the caller's overrides: a mapping, or a config whose non-default fields win."""
-    if overrides is None:
-        return base
-    if not isinstance(overrides, Mapping):
-        overrides = non_default_fields(overrides)
-    return with_overrides(base, overrides)
-
-
 def check_grid_options(budget: int, seeds: Sequence[int], envs: Sequence[str],
-                   algos: Sequence[str], allowed_algos: Sequence[str], experiment: str) -> None:
+                       algos: Sequence[str], experiment: str,
+                       allowed_algos: Sequence[str] | None = None) -> None:
+    """Refuse an empty or malformed grid; ``allowed_algos`` defaults to every trainer."""
+    allowed_algos = tuple(trainers()) if allowed_algos is None else allowed_algos
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise ScnError(f"--budget must be a positive number of env steps, got {budget!r}")
     if not seeds:
@@ -106,25 +96,31 @@ def check_grid_options(budget: int, seeds: Sequence[int], envs: Sequence[str],
 
 
 def grid(algos: Sequence[str], envs: Sequence[str], policies: Sequence[str],
-         seeds: Sequence[int], budget: int, ppo: Overrides = None, es: Overrides = None,
-         checkpoint_every: int = 10, ppo_base: PPOConfig | None = None,
-         es_base: ESConfig | None = None, ppo_backend: str = "gymnasium") -> tuple[Cell, ...]:
+         seeds: Sequence[int], budget: int, overrides: Overrides = None,
+         checkpoint_every: int = 10, bases: Mapping[str, Any] | None = None,
+         backend: str = "gymnasium") -> tuple[Cell, ...]:
     """Every (seed, env, algo, policy) cell, seed-major, duplicates dropped.
 
-    ``ppo`` / ``es``: the caller's overrides on ``ppo_base`` / ``es_base`` (default configs).
+    Each trainer's config is ``bases[algo]`` (the set's settings; default: the trainer's
+    defaults) with ``overrides[algo]`` applied: an override always wins, whatever its value.
+    Overrides for a trainer the grid does not run are refused.
     """
     if not policies:
         raise ScnError("empty grid: --policies lists no policies")
-    configs = {"ppo": _config(ppo_base or PPOConfig(), ppo),
-               "es": _config(es_base or ESConfig(), es)}
-    backends = {"ppo": ppo_backend, "es": "gymnasium"}
+    overrides, bases = dict(overrides or {}), dict(bases or {})
+    unused = sorted(set(overrides) - set(algos))
+    if unused:
+        raise ScnError(f"settings for {', '.join(unused)} were given, but the grid trains with "
+                       f"{', '.join(algos)} only")
+    configs = {algo: with_overrides(bases.get(algo) or get_trainer(algo).config(),
+                                    overrides.get(algo, {})) for algo in algos}
     cells = []
     for seed in seeds:
         for env in envs:
             for algo in algos:
                 for policy in policies:
                     cells.append(Cell(algo, env, policy, seed, budget, configs[algo],
-                                      checkpoint_every, backends[algo]))
+                                      checkpoint_every, backend))
     return tuple(dict.fromkeys(cells))
 
 
@@ -135,7 +131,7 @@ def _unique(items: Sequence[str]) -> tuple[str, ...]:
 # -- the sets ----------------------------------------------------------------------------------
 def scn_vs_mlp(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
                envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo", "es"),
-               sizes: Sequence[int] = (), ppo: Overrides = None, es: Overrides = None,
+               sizes: Sequence[int] = (), overrides: Overrides = None,
                checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs MLP-64 with ES and PPO on MuJoCo (paper sets 1 and 5).
 
@@ -145,26 +141,24 @@ def scn_vs_mlp(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     per env (the paper's size sweep is PPO's, two hidden layers; under ES a bare ``scn-N`` has
     the paper's one hidden layer).
 
-    Preset ``quick`` (the README's main job, about 9-10 minutes with 2 workers on a 2-core
-    laptop): PPO only, SCN-16 vs MLP-64 on HalfCheetah-v5 and Hopper-v5, seeds 1 and 2, 250k
-    steps per run: 8 runs, 2M env steps. Budgeted from our measured PPO rate (~3.8k steps/s on
-    one free core, ~10 s of start-up and JIT compile per run) and the 2-vCPU machine giving two
-    processes about 1.2 cores between them: 4 rounds of 2 parallel runs at ~125 s each.
+    Preset ``quick`` (the README's main job; its wall time is in the README): PPO only, SCN-16
+    vs MLP-64 on HalfCheetah-v5 and Hopper-v5, seeds 1 and 2, 250k steps per run: 8 runs, 2M
+    env steps, sized to finish in minutes on a 2-core machine.
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "scn-vs-mlp")
+    check_grid_options(budget, seeds, envs, algos, "scn-vs-mlp")
     bad = [n for n in sizes if not isinstance(n, int) or n < 1]
     if bad:
         raise ScnError(f"--sizes must be positive integers, got {', '.join(map(str, bad))}")
     policies = _unique(["scn-16", "mlp-64"] + [f"{kind}-{n}" for kind in ("scn", "mlp")
                                                for n in sizes])
-    cells = grid(algos, envs, policies, seeds, budget, ppo, es, checkpoint_every)
+    cells = grid(algos, envs, policies, seeds, budget, overrides, checkpoint_every)
     return Sweep("scn-vs-mlp", cells, (), "SCN-16 vs MLP-64 (paper sets 1 and 5)")
 
 
 def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
                envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo",),
                noise_levels: Sequence[float] = NOISE_LEVELS, episodes: int = EVAL_EPISODES,
-               ppo: Overrides = None, es: Overrides = None,
+               overrides: Overrides = None,
                checkpoint_every: int = 10) -> Sweep:
     """Test-time action and observation noise, SCN-16 vs MLP-64 (paper set 2, Figure 6).
 
@@ -174,11 +168,11 @@ def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     (``noise="none"``), the shared first point of both curves. The paper does not list its
     levels; ours are 0, 0.1, 0.2, 0.5 and 1.0.
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "robustness")
+    check_grid_options(budget, seeds, envs, algos, "robustness")
     levels = tuple(float(x) for x in noise_levels)
     if not levels or any(x < 0 for x in levels):
         raise ScnError("--noise-levels must list non-negative stds")
-    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every)
+    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, overrides, checkpoint_every)
     evals = []
     for cell in cells:
         for std in levels:
@@ -190,22 +184,22 @@ def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
 
 def ablation(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
              envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo",),
-             ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+             overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs its parts trained alone: Linear and the ablation MLP (paper set 3, Figure 7).
 
     The ablation MLP is the size of SCN-16's nonlinear module: ``mlp-16``, two hidden layers of 16
     under PPO (Figure 7 is PPO's). Under ES ``mlp-16`` is also 16x16 while SCN-16's nonlinear
     module has one hidden layer of 16 (the spec grammar has no one-layer MLP of a bare width).
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "ablation")
-    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, ppo, es,
+    check_grid_options(budget, seeds, envs, algos, "ablation")
+    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, overrides,
                  checkpoint_every)
     return Sweep("ablation", cells, (), "SCN-16 vs Linear vs MLP-16 (paper set 3)")
 
 
 def learned_structure(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
                       envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo", "es"),
-                      episodes: int = EVAL_EPISODES, ppo: Overrides = None, es: Overrides = None,
+                      episodes: int = EVAL_EPISODES, overrides: Overrides = None,
                       checkpoint_every: int = 10) -> Sweep:
     """Are SCN's two streams functional controllers on their own? (paper set 4, Section 5.4).
 
@@ -215,8 +209,8 @@ def learned_structure(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_S
     Linear and MLP-16 policies summed) against the full SCN-16. Under ES, ``mlp-16`` is 16x16 and
     SCN-16's nonlinear stream is one layer of 16 (see ``ablation``).
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "learned-structure")
-    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, ppo, es,
+    check_grid_options(budget, seeds, envs, algos, "learned-structure")
+    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, overrides,
                  checkpoint_every)
     by_key = {(c.algo, c.env_id, c.seed, c.policy): c for c in cells}
     evals = []
@@ -236,34 +230,34 @@ def learned_structure(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_S
 
 def locomotor(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
               envs: Sequence[str] = LOCOMOTION_ENVS, algos: Sequence[str] = ("es",),
-              ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+              overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """Locomotor Net (``loco-16``: 16 sinusoids + linear) vs SCN-16 vs MLP-64 with ES.
 
     Reproduces Figure 10, the Section 6 case study, on the legged MuJoCo tasks.
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "locomotor")
-    cells = grid(algos, envs, ("loco-16", "scn-16", "mlp-64"), seeds, budget, ppo, es,
+    check_grid_options(budget, seeds, envs, algos, "locomotor")
+    cells = grid(algos, envs, ("loco-16", "scn-16", "mlp-64"), seeds, budget, overrides,
                  checkpoint_every)
     return Sweep("locomotor", cells, (), "Locomotor Net vs SCN-16 vs MLP-64 with ES (Section 6)")
 
 
 def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
             envs: Sequence[str] = DRIVING_ENVS, algos: Sequence[str] = ("es", "ppo"),
-            ppo: Overrides = None, es: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+            overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs MLP-64 on the urban driving scenarios with ES and PPO (paper set 6, Table 2).
 
     Needs our JAX-native driving envs (``scn/UnprotectedLeftTurn-v0``, ``scn/Merge-v0``), which
-    train inside XLA: PPO with ``--backend jax``, ES with ``--es.evaluator jax``.
+    every trainer steps inside XLA (backend ``jax``).
     """
-    check_grid_options(budget, seeds, envs, algos, ALGOS, "driving")
-    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, ppo, es, checkpoint_every,
-                 ppo_base=DRIVING_PPO, es_base=DRIVING_ES, ppo_backend="jax")
+    check_grid_options(budget, seeds, envs, algos, "driving")
+    cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, overrides, checkpoint_every,
+                 bases={"ppo": DRIVING_PPO, "es": DRIVING_ES}, backend="jax")
     return Sweep("driving", cells, (), "SCN-16 vs MLP-64 on urban driving (paper set 6)")
 
 
 def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
           envs: Sequence[str] = ATARI_ENVS, algos: Sequence[str] = ("ppo",),
-          ppo: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+          overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-8 vs MLP-512 (and the ablation MLP-8) on Nature-CNN features, PPO (paper set 7).
 
     Reproduces Table 3 (games won by SCN-8 vs MLP-512) and Figure 9 (SCN-8, MLP-512, MLP-8) on
@@ -271,9 +265,9 @@ def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
     Baselines ppo2's Atari settings (8 envs x 128 steps, 4 minibatches, 4 epochs, lr 2.5e-4,
     clip 0.1, entropy 0.01). Needs the ``atari`` extra (ale-py).
     """
-    check_grid_options(budget, seeds, envs, algos, ("ppo",), "atari")
-    cells = grid(algos, envs, ("cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"), seeds, budget, ppo,
-                 None, checkpoint_every, ppo_base=ATARI_PPO)
+    check_grid_options(budget, seeds, envs, algos, "atari", ("ppo",))
+    cells = grid(algos, envs, ("cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"), seeds, budget,
+                 overrides, checkpoint_every, bases={"ppo": ATARI_PPO})
     return Sweep("atari", cells, (), "SCN-8 vs MLP-512 on Atari with PPO (paper set 7)")
 
 
