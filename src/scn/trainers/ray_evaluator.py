@@ -1,10 +1,10 @@
 """The Ray ES evaluator: one actor per worker, each a ``MemberRunner`` for a chunk of pairs.
 
 ``ray_address=None`` starts a local Ray instance; ``"auto"`` or ``"HOST:PORT"`` joins a running
-cluster. An address that does not answer within ``connect_timeout`` seconds is reported, not
-waited on. A worker that dies mid-generation is restarted by Ray and its chunk is run again
-(``max_restarts`` / ``max_task_retries``); evaluation is deterministic, so the generation's
-result is the one it would have been.
+cluster (``scn.raylink``: an address that does not answer within ``connect_timeout`` seconds is
+reported, not waited on). A worker that dies mid-generation is restarted by Ray and its chunk is
+run again (``max_restarts`` / ``max_task_retries``); evaluation is deterministic, so the
+generation's result is the one it would have been.
 
 Fault injection for tests: if the environment variable ``SCN_RAY_KILL_FILE`` names an existing
 file, the first worker to see it deletes it and exits abruptly in the middle of its chunk.
@@ -13,11 +13,11 @@ file, the first worker to see it deletes it and exits abruptly in the middle of 
 from __future__ import annotations
 
 import os
-import socket
 
 import numpy as np
 
-from scn.errors import ScnError, require
+from scn import raylink
+from scn.errors import ScnError
 from scn.trainers.evaluators import Evaluator, MemberResults, MemberRunner, Task, split_members
 
 KILL_FILE_ENV = "SCN_RAY_KILL_FILE"
@@ -43,34 +43,13 @@ class _Worker:
         return os.getpid()
 
 
-def _check_reachable(address: str, timeout: float) -> None:
-    host, _, port = address.rpartition(":")
-    if not host or not port.isdigit():
-        raise ScnError(f"Ray address {address!r} is not HOST:PORT or 'auto'")
-    try:
-        socket.create_connection((host, int(port)), timeout=timeout).close()
-    except OSError as e:
-        raise ScnError(f"Ray address {address} does not answer (no connection within "
-                       f"{timeout:.0f} s: {e})") from e
-
-
 class RayEvaluator(Evaluator):
     def __init__(self, env_id: str, policy_spec: str, num_workers: int,
                  address: str | None = None, connect_timeout: float = 10.0):
-        require("ray", "ray", "--es.evaluator ray")
+        raylink.connect(address, max(num_workers, os.cpu_count() or 1), "--es.evaluator ray",
+                        connect_timeout)
         import ray
 
-        if not ray.is_initialized():
-            if address is None:
-                ray.init(num_cpus=max(num_workers, os.cpu_count() or 1), include_dashboard=False,
-                         log_to_driver=False, configure_logging=False)
-            else:
-                if address != "auto":
-                    _check_reachable(address, connect_timeout)
-                try:
-                    ray.init(address=address, log_to_driver=False, configure_logging=False)
-                except (ConnectionError, RuntimeError) as e:
-                    raise ScnError(f"cannot join the Ray cluster at {address!r}: {e}") from e
         env = {KILL_FILE_ENV: os.environ[KILL_FILE_ENV]} if KILL_FILE_ENV in os.environ else {}
         actor = ray.remote(num_cpus=1, max_restarts=3, max_task_retries=3)(_Worker)
         self.workers = [actor.options(runtime_env={"env_vars": env}).remote(env_id, policy_spec)

@@ -1,0 +1,70 @@
+"""``RunLock``: keeps two sweeps sharing a runs directory from training the same run at once.
+
+An ``flock`` rather than a lock file's mere existence, because the kernel drops it with the last
+process holding it: a killed sweep never leaves a stale lock behind, and a lock file found on
+disk with no holder is simply taken over.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import socket
+from pathlib import Path
+
+from scn.errors import ScnError
+
+
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``RUN_DIR.lock`` (which records the holder's pid).
+
+    The kernel releases it when every process holding the file descriptor has exited, so the lock
+    of a killed sweep is never stale. ``acquire`` returns None when a live process holds it.
+    """
+
+    def __init__(self, path: Path, fd: int):
+        self.path, self.fd = path, fd
+
+    @classmethod
+    def acquire(cls, path: Path) -> RunLock | None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(10):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return None
+            # the holder before us may have unlinked the file after we opened it: retry on the
+            # file now at ``path`` so that two lockers never hold different inodes
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+                return cls(path, fd)
+            os.close(fd)
+        raise ScnError(f"could not take the lock {path}")
+
+    @staticmethod
+    def holder(path: Path) -> str:
+        """Who holds it, as written by the holder (``PID HOST``), for messages."""
+        try:
+            return path.read_text().strip() or "another process"
+        except OSError:
+            return "another process"
+
+    @property
+    def held(self) -> bool:
+        return self.fd >= 0
+
+    def release(self) -> None:
+        if self.fd < 0:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        os.close(self.fd)
+        self.fd = -1

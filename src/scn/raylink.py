@@ -1,0 +1,88 @@
+"""Connecting to Ray: join a running cluster or start a local instance, with one-line errors.
+
+Both users of Ray (the sweep's ``RayExecutor`` and ES's ``RayEvaluator``) start it the same way,
+so a bad address or a Ray that will not start reads the same everywhere. This module sits at the
+bottom layer: it imports only ``scn.errors``, the standard library and ``ray``.
+
+``address=None`` starts a local Ray bound to the loopback interface (a sandbox or a laptop
+without a routable address still works, and nothing listens on the network); ``"auto"`` joins
+the cluster that ``ray start`` left on this machine; ``"HOST:PORT"`` joins that head node, and is
+first checked with a plain TCP connection so that an address nobody answers on is reported
+instead of waited on.
+"""
+
+from __future__ import annotations
+
+import socket
+from typing import Any
+
+from scn.errors import ScnError, require
+
+LOCAL_HOST = "127.0.0.1"
+
+
+def first_line(e: BaseException) -> str:
+    """The first line of an exception's message (Ray errors carry whole tracebacks)."""
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def check_reachable(address: str, timeout: float) -> None:
+    """A ScnError unless ``HOST:PORT`` accepts a TCP connection within ``timeout`` seconds.
+
+    ``ray.init`` retries an unreachable head for a long time before failing; this check turns
+    a typo or a stopped cluster into an immediate message.
+    """
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ScnError(f"Ray address {address!r} is not HOST:PORT or 'auto'")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise ScnError(f"Ray address {address} does not answer (no connection within "
+                       f"{timeout:.0f} s: {e})") from e
+
+
+def connect(address: str | None, num_cpus: int, what: str, connect_timeout: float = 10.0
+            ) -> bool:
+    """Make sure this process is connected to Ray; True when this call started or joined it.
+
+    Args:
+        address: None (start a local Ray with ``num_cpus`` CPUs), ``"auto"`` or ``"HOST:PORT"``.
+        num_cpus: CPUs of a local instance (ignored when joining a cluster).
+        what: the option that needs Ray, for the missing-dependency message
+            (``"--executor ray"``).
+        connect_timeout: seconds a ``HOST:PORT`` gets to accept a connection.
+
+    A process already connected (by an earlier caller) is left as it is and False is returned,
+    so that only the caller that connected shuts Ray down (``shutdown``).
+    """
+    require("ray", "ray", what)
+    import ray
+
+    if ray.is_initialized():
+        return False
+    if address is not None and address != "auto":
+        check_reachable(address, connect_timeout)
+    kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
+    try:
+        if address is None:
+            ray.init(num_cpus=max(1, num_cpus), include_dashboard=False,
+                     _node_ip_address=LOCAL_HOST, **kwargs)
+        else:
+            ray.init(address=address, **kwargs)
+    except (ConnectionError, RuntimeError) as e:
+        if address is None:
+            raise ScnError(f"cannot start a local Ray: {first_line(e)}") from e
+        raise ScnError(f"cannot join the Ray cluster at {address!r}: {first_line(e)} (start "
+                       "one with 'ray start --head', or give no Ray address to start a local "
+                       "Ray)") from e
+    return True
+
+
+def shutdown() -> None:
+    """Disconnect this process from Ray (a local instance it started stops with it)."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()

@@ -1,0 +1,311 @@
+"""The sweep scheduler with an in-memory executor, cells read from the trainer registry, and the
+inline executor training a trainer registered only in this process (no subprocess, no JAX run).
+"""
+
+import json
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from scn.errors import ScnError
+from scn.experiments.sweep import (
+    Cell,
+    Executor,
+    InlineExecutor,
+    Job,
+    Outcome,
+    RunLock,
+    Sweep,
+    algos,
+    make_executor,
+    run_sweep,
+)
+from scn.trainers.base import Iteration, Trainer, register, unregister
+from scn.trainers.ppo import PPOConfig
+
+
+# -- a trainer that needs no env ---------------------------------------------------------------
+@dataclass(frozen=True)
+class ToyConfig:
+    steps: int = 8
+    """Env steps per iteration."""
+    fail_at: int = -1
+    """Iteration that raises a ScnError (-1: none)."""
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ScnError(f"ToyConfig.steps must be at least 1, got {self.steps}")
+
+
+class ToyLearner:
+    def __init__(self, run, cfg: ToyConfig):
+        self.cfg, self.total_timesteps = cfg, run.total_timesteps
+
+    def done(self, iteration, timesteps):
+        return timesteps >= self.total_timesteps
+
+    def start(self):
+        pass
+
+    def iterate(self, iteration):
+        if iteration == self.cfg.fail_at:
+            raise ScnError(f"toy: iteration {iteration} fails")
+        n = self.cfg.steps
+        return Iteration(n, [(n, float(iteration), n)], {"loss": 0.0}, {})
+
+    def state_dict(self):
+        return {"n": 0}
+
+    def load_state_dict(self, state):
+        pass
+
+    def save_policy(self, path: Path, metadata):
+        path.write_text(json.dumps(metadata))
+
+    def summary_extra(self, iteration):
+        return {}
+
+    def close(self):
+        pass
+
+
+TOY = Trainer("toy", ToyConfig, ToyLearner, backends=("gymnasium",), policy_family="ppo")
+
+
+@pytest.fixture(autouse=True)
+def toy_trainer():
+    register(TOY)
+    yield TOY
+    unregister("toy")
+
+
+def toy(seed: int, budget: int = 16, **config) -> Cell:
+    return Cell("toy", "Toy-v0", "mlp-4", seed, budget, config or None)
+
+
+# -- an executor that trains nothing -----------------------------------------------------------
+class FakeExecutor(Executor):
+    """Jobs end in submission order when waited on, as ``behaviour[run_dir]`` says: ``ok``
+    (writes config.json and summary.json, exit 0), ``fail`` (exit 2 with an error line),
+    ``silent`` (exit 0 without a summary) or ``interrupt`` (raises KeyboardInterrupt)."""
+
+    def __init__(self, slots: int = 2, behaviour: dict[str, str] | None = None):
+        self.slots, self.behaviour = slots, behaviour or {}
+        self.queue: deque[Job] = deque()
+        self.submitted: list[Job] = []
+        self.max_running, self.closed = 0, False
+
+    @property
+    def running(self) -> int:
+        return len(self.queue)
+
+    def submit(self, job: Job) -> None:
+        assert len(self.queue) < self.slots
+        assert job.lock.held and RunLock.acquire(job.lock.path) is None  # held while it trains
+        self.queue.append(job)
+        self.submitted.append(job)
+        self.max_running = max(self.max_running, len(self.queue))
+
+    def wait(self) -> tuple[Job, Outcome]:
+        job = self.queue.popleft()
+        what = self.behaviour.get(job.cell.run_dir, "ok")
+        if what == "interrupt":
+            raise KeyboardInterrupt
+        if what == "fail":
+            return job, Outcome(2, "scn: error: boom")
+        if what == "ok":
+            job.path.mkdir(parents=True, exist_ok=True)
+            (job.path / "config.json").write_text(json.dumps(job.cell.expected_config()))
+            (job.path / "summary.json").write_text(json.dumps(
+                {"final_reward": 1.5, "average_episodic_reward": 0.5}))
+        return job, Outcome(0)
+
+    def close(self) -> None:
+        self.closed = True
+        self.queue.clear()
+
+
+def finished_run(root: Path, c: Cell, summary: bool = True) -> Path:
+    path = root / c.run_dir
+    path.mkdir(parents=True)
+    (path / "config.json").write_text(json.dumps(c.expected_config()))
+    if summary:
+        (path / "summary.json").write_text("{}")
+    return path
+
+
+def manifest_status(root: Path) -> dict[str, dict]:
+    doc = json.loads((root / "sweep.json").read_text())
+    return {c["path"]: {k: c[k] for k in ("status", "error") if k in c} for c in doc["cells"]}
+
+
+# -- the scheduler -----------------------------------------------------------------------------
+def test_launches_up_to_slots_and_counts_done(tmp_path):
+    cells = tuple(toy(s) for s in range(1, 6))
+    ex, lines = FakeExecutor(slots=2), []
+    result = run_sweep(Sweep("s", cells), tmp_path, ex, lines.append)
+    assert ex.max_running == 2 and [j.cell for j in ex.submitted] == list(cells)
+    assert not any(j.resume for j in ex.submitted) and ex.closed
+    assert (result.runs, result.done, result.resumed, result.skipped, result.busy) == \
+        (5, 5, 0, 0, 0) and result.ok
+    assert lines[0].startswith("[1/5] done     Toy-v0/toy/mlp-4/seed-1  ")
+    assert "final 1.5, average 0.5" in lines[0]
+    assert lines[-1] == "sweep s: 5 runs: 5 done, 0 resumed, 0 skipped, 0 busy, 0 failed"
+    assert not list(tmp_path.rglob("*.lock"))
+    assert manifest_status(tmp_path) == {c.run_dir: {"status": "finished"} for c in cells}
+
+
+def test_one_slot_runs_one_at_a_time(tmp_path):
+    ex = FakeExecutor(slots=1)
+    result = run_sweep(Sweep("s", (toy(1), toy(2), toy(3))), tmp_path, ex, lambda _: None)
+    assert ex.max_running == 1 and result.done == 3
+
+
+def test_skips_finished_resumes_partial_refuses_foreign(tmp_path):
+    done, partial, foreign, other, new = (toy(s) for s in range(1, 6))
+    finished_run(tmp_path, done)
+    finished_run(tmp_path, partial, summary=False)
+    (tmp_path / foreign.run_dir).mkdir(parents=True)
+    (tmp_path / foreign.run_dir / "notes.txt").write_text("mine")
+    finished_run(tmp_path, toy(4, budget=32), summary=False)  # other settings, same directory
+    ex, lines = FakeExecutor(), []
+    result = run_sweep(Sweep("s", (done, partial, foreign, other, new)), tmp_path, ex,
+                       lines.append)
+    assert [(j.cell, j.resume) for j in ex.submitted] == [(partial, True), (new, False)]
+    assert (result.skipped, result.resumed, result.done) == (1, 1, 1)
+    assert [d for d, _ in result.failed] == [foreign.run_dir, other.run_dir]
+    assert "no config.json" in result.failed[0][1]
+    assert "total_timesteps: 32 there, 16 now" in result.failed[1][1]
+    assert (tmp_path / foreign.run_dir / "notes.txt").read_text() == "mine"
+    assert json.loads((tmp_path / other.run_dir / "config.json").read_text())[
+        "total_timesteps"] == 32
+    assert (tmp_path / done.run_dir / "summary.json").read_text() == "{}"
+    assert any(ln.startswith("[1/5] skipped  ") and "(finished earlier)" in ln for ln in lines)
+    status = manifest_status(tmp_path)
+    assert status[done.run_dir] == status[partial.run_dir] == {"status": "finished"}
+    assert status[foreign.run_dir]["status"] == "failed"
+    assert "no config.json" in status[foreign.run_dir]["error"]
+
+
+def test_busy_run_is_reported_and_left_to_its_holder(tmp_path):
+    mine, theirs = toy(1), toy(2)
+    lock_path = tmp_path / (theirs.run_dir + ".lock")
+    held = RunLock.acquire(lock_path)
+    try:
+        ex, lines = FakeExecutor(), []
+        result = run_sweep(Sweep("s", (mine, theirs)), tmp_path, ex, lines.append)
+        assert [j.cell for j in ex.submitted] == [mine]
+        assert (result.done, result.busy) == (1, 1) and result.ok
+        assert any(ln.startswith("[2/2] busy     ") and "locked by" in ln for ln in lines)
+        assert manifest_status(tmp_path)[theirs.run_dir] == {"status": "busy"}
+        assert lock_path.exists() and RunLock.acquire(lock_path) is None  # still theirs
+        assert not (tmp_path / theirs.run_dir).exists()
+    finally:
+        held.release()
+
+
+def test_failed_runs_are_counted_recorded_and_raised(tmp_path):
+    ok, bad, silent = toy(1), toy(2), toy(3)
+    ex = FakeExecutor(behaviour={bad.run_dir: "fail", silent.run_dir: "silent"})
+    lines = []
+    result = run_sweep(Sweep("s", (ok, bad, silent)), tmp_path, ex, lines.append)
+    assert result.done == 1 and not result.ok
+    assert result.failed == [(bad.run_dir, "scn: error: boom"),
+                             (silent.run_dir, "no summary.json was written")]
+    assert any(ln.strip() == f"log: {tmp_path / bad.run_dir}.log" for ln in lines)
+    status = manifest_status(tmp_path)
+    assert status[bad.run_dir] == {"status": "failed", "error": "scn: error: boom"}
+    assert status[ok.run_dir] == {"status": "finished"}
+    assert not list(tmp_path.rglob("*.lock"))
+    with pytest.raises(ScnError, match=r"^2 of 3 runs failed: .*seed-2 \(scn: error: boom\)"):
+        result.raise_for_failures()
+
+
+def test_interrupt_closes_the_executor_and_releases_every_lock(tmp_path):
+    cells = (toy(1), toy(2), toy(3))
+    ex = FakeExecutor(slots=2, behaviour={cells[0].run_dir: "interrupt"})
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(Sweep("s", cells), tmp_path, ex, lambda _: None)
+    assert ex.closed and len(ex.submitted) == 2
+    assert not list(tmp_path.rglob("*.lock"))
+    for c in cells[:2]:
+        lock = RunLock.acquire(tmp_path / (c.run_dir + ".lock"))
+        assert lock is not None
+        lock.release()
+
+
+# -- cells and the trainer registry ------------------------------------------------------------
+def test_cells_read_the_registry(toy_trainer):
+    assert "toy" in algos() and algos()[:2] == ("ppo", "es")
+    c = toy(1, fail_at=0)
+    assert c.config == ToyConfig(fail_at=0) and toy(1).config == ToyConfig()
+    assert c.trainer is toy_trainer and c.run_dir == "Toy-v0/toy/mlp-4/seed-1"
+    args = c.train_args("/tmp/x", resume=False)
+    assert args[args.index("--algo") + 1] == "toy"
+    assert args[-2:] == ["--toy.fail-at", "0"] and "--toy.steps" not in args
+    expected = c.expected_config()
+    assert expected["algo"] == "toy" and expected["toy"] == {"steps": 8, "fail_at": 0}
+    assert expected["total_timesteps"] == 16 and expected["backend"] == "gymnasium"
+    with pytest.raises(ScnError, match="a toy cell takes a ToyConfig, got PPOConfig"):
+        Cell("toy", "Toy-v0", "mlp-4", 1, 16, PPOConfig())
+    with pytest.raises(ScnError, match=r"toy supports the backends gymnasium, not 'jax'"):
+        Cell("toy", "Toy-v0", "mlp-4", 1, 16, backend="jax")
+    with pytest.raises(ScnError, match="ToyConfig has no field"):
+        toy(1, stepz=3)
+    with pytest.raises(ScnError, match=r"ToyConfig\.steps must be at least 1"):
+        toy(1, steps=0)
+    with pytest.raises(ScnError, match="total_timesteps must be positive"):
+        toy(1, budget=0)
+    with pytest.raises(ScnError, match="checkpoint_every must be at least 1"):
+        Cell("toy", "Toy-v0", "mlp-4", 1, 16, checkpoint_every=0)
+    with pytest.raises(ScnError, match="malformed policy spec"):
+        Cell("toy", "Toy-v0", "mlp-0", 1, 16)
+    unregister("toy")
+    with pytest.raises(ScnError, match=r"unknown algo 'toy': accepted: ppo, es"):
+        toy(1)
+
+
+def test_es_backends_and_old_manifest_cells():
+    with pytest.raises(ScnError, match=r"es supports the backends gymnasium, jax, not 'envpool'"):
+        Cell("es", "Hopper-v5", "scn-16", 1, 100, backend="envpool")
+    assert Cell("es", "Hopper-v5", "scn-16", 1, 100, backend="jax").backend == "jax"
+    old = {"algo": "ppo", "env_id": "Hopper-v5", "policy": "scn-16", "seed": 1,
+           "total_timesteps": 100, "config": {"num_steps": 64}}
+    c = Cell.from_json(old)
+    assert c.backend == "gymnasium" and c.config.num_steps == 64
+    assert Cell.from_json(c.to_json()) == c
+
+
+# -- the inline executor -----------------------------------------------------------------------
+def test_make_executor_inline():
+    ex = make_executor("inline")
+    assert isinstance(ex, InlineExecutor) and ex.slots == 1 and ex.running == 0
+    assert make_executor("inline", 1).slots == 1
+    with pytest.raises(ScnError, match="one run at a time"):
+        make_executor("inline", 2)
+    with pytest.raises(ScnError, match="needs --executor ray"):
+        make_executor("inline", None, "auto")
+    with pytest.raises(ScnError, match="accepted: local, ray, inline"):
+        make_executor("remote")
+
+
+def test_inline_executor_trains_a_trainer_registered_in_this_process(tmp_path):
+    good, bad = toy(1), toy(2, fail_at=0)
+    lines = []
+    result = run_sweep(Sweep("s", (good, bad)), tmp_path, make_executor("inline"),
+                       lines.append)
+    assert result.done == 1
+    assert result.failed == [(bad.run_dir, "scn: error: toy: iteration 0 fails")]
+    summary = json.loads((tmp_path / good.run_dir / "summary.json").read_text())
+    assert summary["algo"] == "toy" and summary["timesteps"] == 16 and summary["episodes"] == 2
+    log = (tmp_path / (bad.run_dir + ".log")).read_text().splitlines()
+    assert "inline scn train --env Toy-v0 --algo toy" in log[1]
+    assert log[-1] == "scn: error: toy: iteration 0 fails"
+    # the trainer wrote the config the cell expects: a second sweep skips the finished run and
+    # resumes the failed one (which fails the same way)
+    again = run_sweep(Sweep("s", (good, bad)), tmp_path, InlineExecutor(), lines.append)
+    assert (again.skipped, again.resumed, again.done) == (1, 0, 0)
+    assert again.failed == [(bad.run_dir, "scn: error: toy: iteration 0 fails")]
+    assert not list(tmp_path.rglob("*.lock"))
