@@ -12,8 +12,9 @@ import jax
 import pytest
 
 from scn.errors import ScnError
-from scn.experiments import report as report_module
 from scn.experiments.report import load_inventory, write_report
+from scn.experiments.report.markdown import section_structure
+from scn.experiments.report.rows import StructureRow
 from scn.policies import ActionSpace, count_params, make_policy, save_policy
 
 PIL = pytest.importorskip("PIL.Image")
@@ -329,6 +330,24 @@ def test_empty_runs_dir(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["report.md"]
 
 
+def test_sections_without_data_are_left_out(tmp_path):
+    root = tmp_path / "runs"
+    for env in ("EnvA-v0", "EnvB-v0"):
+        for policy, ret in (("scn-16", 3.0), ("mlp-64", 2.0)):
+            write_run(root, env, policy, 1, [ret] * 10, algo="es")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "robustness.csv").write_text("stale")  # from an earlier report that had evaluations
+    text = write_report(root, out, reps=50).read_text()
+    headings = [line for line in text.splitlines() if line.startswith("## ")]
+    assert headings == ["## 1. Training results", "## 2. SCN vs MLP", "## 3. Learning curves",
+                        "## 7. Aggregates across envs", "## 8. Missing / incomplete / skipped"]
+    assert "For ES the episodes are the population members'" in text
+    assert sorted(p.name for p in out.iterdir()) == [
+        "aggregates.csv", "curves_es.csv", "curves_es.png", "report.md", "scn_vs_mlp.csv",
+        "training.csv"]
+
+
 def test_refuses_runs_dir_as_out_dir_and_missing_runs_dir(tmp_path):
     with pytest.raises(ScnError, match="own folder"):
         write_report(tmp_path, tmp_path)
@@ -344,11 +363,12 @@ def test_missing_matplotlib_names_the_extra(tmp_path, monkeypatch):
 
 def test_learned_structure_summary_leaves_out_negative_references():
     def row(env, subject_mean, reference_mean):
-        return {"env_id": env, "algo": "ppo", "test": "SCN-L / Linear", "subject": "scn-16",
-                "subject_seeds": 1, "subject_mean": subject_mean, "reference": "linear",
-                "reference_seeds": 1, "reference_mean": reference_mean,
-                "percent": 100 * subject_mean / abs(reference_mean)}
+        return StructureRow(**{
+            "env_id": env, "algo": "ppo", "test": "SCN-L / Linear", "subject": "scn-16",
+            "subject_seeds": 1, "subject_mean": subject_mean, "reference": "linear",
+            "reference_seeds": 1, "reference_mean": reference_mean,
+            "percent": 100 * subject_mean / abs(reference_mean)})
 
-    text = report_module._section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0)])
+    text = section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0)])
     assert "SCN-L achieves 50% of Linear (mean over 1 env(s) with a positive reference" in text
     assert "| B |" in text  # the row itself stays in the table

@@ -1,0 +1,191 @@
+"""``write_report``: the paper's tables and figures from a runs directory, as markdown, CSV and PNG.
+
+Reads (never writes) ``RUNS_DIR``:
+
+* run directories (any folder with a ``config.json``, read with ``scn.rundir``), usually
+  ``<env>/<algo>/<policy>/seed-<n>/``;
+* evaluation JSONs under ``evals/`` (one per trained policy x module view x noise level);
+* ``sweep.json``, the manifest of the runs and evaluations that were asked for, when present:
+  then runs that are missing, unfinished or failed are listed and tables say how many seeds
+  of how many expected they average.
+
+Writes to ``out_dir``: ``report.md`` and, for each section whose data exists, its CSV and PNG.
+Metric definitions, the normalisation and the bootstrap are in ``scn.experiments.metrics``.
+
+The package: ``load`` and ``manifest`` read the runs directory, ``tables`` and ``aggregates``
+build the typed rows of ``rows``, ``figures`` and ``markdown`` present them; this module puts
+the sections together.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+from scn.errors import ScnError, require
+from scn.experiments import metrics
+from scn.experiments.report import figures, markdown
+from scn.experiments.report.aggregates import aggregate_rows
+from scn.experiments.report.load import Eval, Inventory, Run, load_inventory
+from scn.experiments.report.params import param_counts
+from scn.experiments.report.rows import (
+    AblationRow,
+    AggregateRow,
+    CurveRow,
+    RobustnessRow,
+    ScnVsMlpRow,
+    StructureRow,
+    TrainingRow,
+    write_csv,
+)
+from scn.experiments.report.tables import (
+    ablation_rows,
+    curve_rows,
+    learned_structure_rows,
+    robustness_rows,
+    scn_vs_mlp_rows,
+    training_rows,
+)
+
+__all__ = [
+    "AblationRow", "AggregateRow", "CurveRow", "Eval", "Inventory", "RobustnessRow", "Run",
+    "ScnVsMlpRow", "StructureRow", "TrainingRow", "ablation_rows", "aggregate_rows",
+    "curve_rows", "learned_structure_rows", "load_inventory", "robustness_rows",
+    "scn_vs_mlp_rows", "training_rows", "write_report",
+]
+
+# output files this package owns; stale ones from an earlier report are removed first
+_OUTPUTS = re.compile(r"(report\.md|training\.csv|scn_vs_mlp\.csv|curves_[\w.-]+\.(png|csv)|"
+                      r"robustness\.(csv|png)|ablation\.(csv|png)|learned_structure\.csv|"
+                      r"aggregates\.csv)")
+
+
+@dataclass(frozen=True)
+class _Data:
+    """What the sections are made from (the training rows feed three of them)."""
+
+    inv: Inventory
+    training: list[TrainingRow]
+    reps: int
+    seed: int
+
+
+_Plot = Callable[[list, figures.Colours, Path], None]  # rows, colours, PNG path
+
+
+@dataclass(frozen=True)
+class _Table:
+    """One table of a section: ``<name>.csv`` and, drawn by ``plot``, ``<name>.png``."""
+
+    name: str
+    rows: list
+    plot: _Plot | None = None
+
+
+@dataclass(frozen=True)
+class _Section:
+    """One section of report.md, made: its markdown and the tables it writes."""
+
+    text: str
+    tables: list[_Table]
+
+
+_Builder = Callable[[_Data], "_Section | None"]  # None: no data, the section is left out
+
+
+def _single(name: str, rows: Callable[[_Data], list], text: Callable[[list], str],
+            plot: _Plot | None = None) -> _Builder:
+    """A section of one table, ``name``: its rows, presented by ``text`` (and ``plot``)."""
+    def build(data: _Data) -> _Section | None:
+        found = rows(data)
+        return _Section(text(found), [_Table(name, found, plot)]) if found else None
+    return build
+
+
+def _curves(data: _Data) -> _Section | None:
+    """Learning curves: one table and figure per algo, one section for them all."""
+    curves = {algo: rows for algo in sorted({r.algo for r in data.inv.finished()})
+              if (rows := curve_rows(data.inv, algo))}
+    if not curves:
+        return None
+    return _Section(markdown.section_curves(list(curves)),
+                    [_Table(f"curves_{algo}", rows, partial(figures.plot_curves, algo=algo))
+                     for algo, rows in curves.items()])
+
+
+# report.md's sections 1 to 7, in order; section 8 (what was left out) is always there
+_SECTIONS: tuple[_Builder, ...] = (
+    _single("training", lambda d: d.training, markdown.section_training),
+    _single("scn_vs_mlp", lambda d: scn_vs_mlp_rows(d.training), markdown.section_scn_vs_mlp),
+    _curves,
+    _single("robustness", lambda d: robustness_rows(d.inv), markdown.section_robustness,
+            figures.plot_robustness),
+    _single("ablation", lambda d: ablation_rows(d.training), markdown.section_ablation,
+            figures.plot_ablation),
+    _single("learned_structure", lambda d: learned_structure_rows(d.inv),
+            markdown.section_structure),
+    _single("aggregates", lambda d: aggregate_rows(d.inv, d.training, d.reps, d.seed),
+            markdown.section_aggregates),
+)
+
+
+def _prepare(runs_dir: Path, out_dir: Path) -> None:
+    """Refuse, before reading anything, what cannot be reported."""
+    require("matplotlib", "report", "scn report")
+    require("rliable", "report", "scn report")
+    if not runs_dir.is_dir():
+        raise ScnError(f"runs directory {runs_dir} does not exist or is not a directory")
+    if out_dir.resolve() == runs_dir.resolve():
+        raise ScnError(f"the report needs its own folder, not the runs directory {runs_dir}: "
+                       f"e.g. {runs_dir / 'report'}")
+
+
+def _clear(out_dir: Path) -> None:
+    """Create ``out_dir`` and remove its earlier report files (a section may not come back)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for old in out_dir.iterdir():
+        if old.is_file() and _OUTPUTS.fullmatch(old.name):
+            old.unlink()
+
+
+def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
+                 seed: int = metrics.BOOTSTRAP_SEED) -> Path:
+    """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
+
+    Args:
+        runs_dir: the runs directory (read only).
+        out_dir: where the report goes (created; may lie inside ``runs_dir``, which is then
+            not read as runs). Earlier report files of the same names there are replaced.
+        reps: bootstrap replications of the aggregate intervals.
+        seed: bootstrap seed.
+
+    Raises:
+        ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, or matplotlib /
+            rliable are not installed.
+    """
+    runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    _prepare(runs_dir, out_dir)
+    inv = load_inventory(runs_dir, out_dir)
+    _clear(out_dir)
+    keys = {r.key for r in inv.runs} | set(inv.expected or ())
+    params = param_counts(inv.runs, keys, runs_dir) if keys else {}
+    colours = figures.colours([r.policy for r in inv.runs] + [e.policy for e in inv.evals]
+                              + [k[2] for k in keys])
+    data = _Data(inv, training_rows(inv, params), reps, seed)
+    texts = [markdown.header(inv, runs_dir)]
+    for build in _SECTIONS:
+        section = build(data)
+        if section is None:
+            continue
+        for table in section.tables:
+            write_csv(out_dir / f"{table.name}.csv", table.rows)
+            if table.plot is not None:
+                table.plot(table.rows, colours, out_dir / f"{table.name}.png")
+        texts.append(section.text)
+    texts.append(markdown.section_problems(inv))
+    path = out_dir / "report.md"
+    path.write_text("\n\n".join(texts) + "\n")
+    return path

@@ -1,0 +1,101 @@
+"""Section 7: IQM and probability of improvement across envs, with bootstrap intervals.
+
+Scores: each finished run's final reward, min-max normalised per (env, algo) over all finished
+runs there, so that every env weighs the same. rliable needs a ``[runs, envs]`` matrix, so each
+env contributes its lowest-seeded ``k`` runs, ``k`` the fewest any env has; the rows say ``k``
+and how many there were.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from scn.experiments import metrics
+from scn.experiments.report.labels import family, policy_order, prefix
+from scn.experiments.report.load import Inventory, Run
+from scn.experiments.report.rows import AggregateRow, TrainingRow
+
+Scores = tuple[np.ndarray, int, int]  # normalised [k, envs], k, runs available
+
+
+def _scorer(runs: list[Run], envs: list[str]) -> Callable[[dict[str, str]], Scores]:
+    """Scores of a subject given as the label it has in each env."""
+    bounds = {e: (min(r.final for r in runs if r.env_id == e),
+                  max(r.final for r in runs if r.env_id == e)) for e in envs}
+
+    def scores(label_of: dict[str, str]) -> Scores:
+        cols = [sorted((r for r in runs if r.env_id == e and r.policy == label_of[e]),
+                       key=lambda r: r.seed) for e in envs]
+        k = min(len(c) for c in cols)
+        mat = np.array([[r.final for r in c[:k]] for c in cols]).T  # [k, envs]
+        norm = np.stack([metrics.minmax_normalise(mat[:, j], *bounds[e])
+                         for j, e in enumerate(envs)], axis=1)
+        return norm, k, sum(len(c) for c in cols)
+
+    return scores
+
+
+def _best_labels(training: list[TrainingRow], algo: str, envs: list[str]
+                 ) -> dict[str, dict[str, str]]:
+    """``best scn-*`` / ``best mlp-*``: per env the (vector) size with the best mean final."""
+    best = {}
+    for fam in ("scn", "mlp"):
+        rows = [t for t in training if t.algo == algo and t.seeds > 0
+                and family(t.policy) == fam and prefix(t.policy) == ""]
+        if all(any(t.env_id == e for t in rows) for e in envs):
+            best[f"best {fam}-*"] = {e: max((t for t in rows if t.env_id == e),
+                                            key=lambda t: t.final_mean).policy for e in envs}
+    return best
+
+
+def _compared(labels: list[str], best: dict) -> list[tuple[str, str]]:
+    """The P(improvement) pairs: every scn-* against every mlp-* of its trunk, best vs best."""
+    pairs = [(s, m) for s in labels if family(s) == "scn"
+             for m in labels if family(m) == "mlp" and prefix(m) == prefix(s)]
+    if len(best) == 2:
+        pairs.append(("best scn-*", "best mlp-*"))
+    return pairs
+
+
+def _algo_rows(algo: str, runs: list[Run], training: list[TrainingRow], reps: int, seed: int
+               ) -> list[AggregateRow]:
+    """One algo's IQM per label and best-of-family, then its P(improvement) pairs; none when
+    fewer than two envs ran both families (an across-env aggregate of one env says nothing)."""
+    envs = sorted(e for e in {r.env_id for r in runs}
+                  if {family(r.policy) for r in runs if r.env_id == e} >= {"scn", "mlp"})
+    if len(envs) < 2:
+        return []
+    labels = [p for p in sorted({r.policy for r in runs}, key=policy_order)
+              if all(any(r.policy == p and r.env_id == e for r in runs) for e in envs)]
+    best = _best_labels(training, algo, envs)
+    scores = _scorer(runs, envs)
+    mats = {name: scores(label_of)
+            for name, label_of in ({p: dict.fromkeys(envs, p) for p in labels} | best).items()}
+
+    def row(metric: str, policy: str, k: int | str, n: int | str, ci: metrics.Interval):
+        return AggregateRow(algo, len(envs), " ".join(envs), reps, seed,
+                            "per-env min-max over all runs", metric, policy, k, n,
+                            ci.estimate, ci.low, ci.high, ci.method)
+
+    out = [row("IQM", name, k, n_all,
+               metrics.interval_estimate(mat, metrics.iqm, reps=reps, seed=seed))
+           for name, (mat, k, n_all) in mats.items()]
+    for s, m in _compared(labels, best):
+        (xs, kx, nx), (ys, ky, ny) = mats[s], mats[m]
+        ci = metrics.interval_estimate([xs, ys], metrics.probability_of_improvement, reps=reps,
+                                       seed=seed)
+        out.append(row("P(improvement)", f"{s} > {m}", f"{kx}/{ky}", f"{nx}/{ny}", ci))
+    return out
+
+
+def aggregate_rows(inv: Inventory, training: list[TrainingRow], reps: int, seed: int
+                   ) -> list[AggregateRow]:
+    """Section 7, per algo over the envs that have both a finished scn-* and mlp-*."""
+    finished = inv.finished()
+    return [row for algo in sorted({r.algo for r in finished})
+            for row in _algo_rows(algo, [r for r in finished
+                                         if r.algo == algo and math.isfinite(r.final)],
+                                  training, reps, seed)]
