@@ -502,9 +502,14 @@ def _with_trainers(base: type, name: str, what: str, algo: bool = False) -> type
     return make_dataclass(name, extra, bases=(base,), frozen=True)
 
 
+def train_cmd() -> type:
+    """``scn train``'s dataclass for the trainers registered now."""
+    return _with_trainers(TrainOptions, "TrainCmd", "hyperparameters", algo=True)
+
+
 def commands() -> Any:
     """The subcommands, built from the trainer registry when ``main`` runs."""
-    train = _with_trainers(TrainOptions, "TrainCmd", "hyperparameters", algo=True)
+    train = train_cmd()
     sweep = _with_trainers(SweepOptions, "SweepCmd", "settings of every run")
     experiment_run = _with_trainers(ExperimentRunOptions, "ExperimentRunCmd",
                                     "settings that replace the set's")
@@ -657,7 +662,7 @@ class RenderCmd:
 def enable_compilation_cache() -> None:
     """JAX's persistent compilation cache, in ``$XDG_CACHE_HOME/scn/jax`` (``~/.cache/scn/jax``),
     at most 2 GiB: a run repeating another's shapes (the next seed, a resumption) skips the
-    compilations, ~8 s of a 2M-step driving PPO run. ``JAX_COMPILATION_CACHE_DIR`` picks another
+    compilations (docs/benchmarks.md has the saving). ``JAX_COMPILATION_CACHE_DIR`` picks another
     directory; ``SCN_COMPILATION_CACHE=0`` turns it off."""
     import jax
 

@@ -47,9 +47,6 @@ def env(tmp_path_factory):
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1"}
 
 
-def scn_cli(args, env, timeout=300):
-    return subprocess.run([sys.executable, "-m", "scn.cli", *args], capture_output=True,
-                          text=True, timeout=timeout, env=env)
 
 
 def sweep_args(out, seeds=("1", "2"), extra=()):
@@ -118,7 +115,7 @@ def test_lock_is_exclusive_and_never_stale(tmp_path):
 
 # -- the local executor: kill, rerun, failures, evaluations ------------------------------------
 @pytest.fixture(scope="module")
-def killed_and_rerun(tmp_path_factory, env):
+def killed_and_rerun(tmp_path_factory, env, scn_cli):
     """A 2 x 2 sweep SIGKILLed (its whole process group) once a run has finished, then rerun."""
     out = tmp_path_factory.mktemp("sweep") / "runs"
     log = out.parent / "first.log"
@@ -136,7 +133,7 @@ def killed_and_rerun(tmp_path_factory, env):
     before = {p: (p.read_bytes(), p.stat().st_mtime_ns)
               for p in out.glob("*/*/*/seed-*/summary.json")}
     assert len(before) < 4, "the sweep finished before it could be killed"
-    res = scn_cli(sweep_args(out), env)
+    res = scn_cli(*sweep_args(out), env=env)
     return out, before, res
 
 
@@ -161,13 +158,13 @@ def test_killed_sweep_reruns_without_redoing_finished_runs(killed_and_rerun):
     assert "scn train --env InvertedPendulum-v5" in logs
 
 
-def test_failed_run_is_reported_and_the_others_finish(killed_and_rerun, env):
+def test_failed_run_is_reported_and_the_others_finish(killed_and_rerun, env, scn_cli):
     out = killed_and_rerun[0]
     bad = corrupt_run(out, cell("scn-16", 3))
     snapshot = {p: p.read_bytes() for p in bad.rglob("*") if p.is_file()}
     held = [RunLock.acquire(out / ENV / "ppo" / p / "seed-4.lock") for p in ("scn-16", "mlp-64")]
     try:
-        res = scn_cli(sweep_args(out, seeds=("1,2,3,4",)), env)
+        res = scn_cli(*sweep_args(out, seeds=("1,2,3,4",)), env=env)
     finally:
         for lock in held:
             lock.release()
@@ -209,11 +206,11 @@ def test_evaluations_written_once_with_the_report_fields(killed_and_rerun):
     assert again.evals_skipped == 3 and again.evals_written == 0
 
 
-def test_experiment_run_learned_structure(tmp_path, env):
+def test_experiment_run_learned_structure(tmp_path, env, scn_cli):
     out = tmp_path / "ls"
-    res = scn_cli(["experiment", "run", "learned-structure", "--envs", ENV, "--seeds", "1",
-                   "--algos", "ppo", "--workers", "2", "--out", str(out), "--no-report",
-                   *TINY_FLAGS], env)
+    res = scn_cli("experiment", "run", "learned-structure", "--envs", ENV, "--seeds", "1",
+                  "--algos", "ppo", "--workers", "2", "--out", str(out), "--no-report",
+                  *TINY_FLAGS, env=env)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "6 evaluations: 6 written" in res.stdout.strip().splitlines()[-1]
     evals = sorted(p.relative_to(out / "evals" / ENV / "ppo").as_posix()
@@ -235,12 +232,12 @@ def test_experiment_run_learned_structure(tmp_path, env):
 
 
 # -- the Ray executor --------------------------------------------------------------------------
-def test_ray_executor_local_instance(tmp_path, env):
+def test_ray_executor_local_instance(tmp_path, env, scn_cli):
     pytest.importorskip("ray")
     out = tmp_path / "ray"
     corrupt_run(out, cell("scn-16", 2))
-    res = scn_cli(["sweep", "--envs", ENV, "--policies", "scn-16", "--seeds", "1", "2",
-                   "--out", str(out), "--executor", "ray", "--workers", "2", *TINY_FLAGS], env)
+    res = scn_cli("sweep", "--envs", ENV, "--policies", "scn-16", "--seeds", "1", "2",
+                  "--out", str(out), "--executor", "ray", "--workers", "2", *TINY_FLAGS, env=env)
     assert res.returncode == 2, res.stdout + res.stderr
     statuses = status_lines(res.stdout)
     assert statuses == {f"{ENV}/ppo/scn-16/seed-1": "done", f"{ENV}/ppo/scn-16/seed-2": "failed"}

@@ -8,6 +8,7 @@ import struct
 import pytest
 from tensorboardX.proto import event_pb2
 
+from scn.errors import ScnError
 from scn.rundir import EventLog, RunDir
 
 
@@ -69,3 +70,56 @@ def test_episodes_go_to_csv_each_and_to_tensorboard_as_a_mean(tmp_path):
     assert ep_step == 180 and ep == pytest.approx({"charts/episodic_return": 3.0,
                                                    "charts/episodic_length": 40.0})
     assert (step, losses) == (200, {"losses/loss": 0.25})
+
+
+def test_run_path_and_readers(tmp_path):
+    from scn.rundir import (
+        last_progress_timesteps,
+        read_config,
+        read_episodes,
+        read_summary,
+        run_path,
+    )
+
+    assert run_path("ALE/Pong-v5", "ppo", "cnn-scn-8", 2) == "ALE_Pong-v5/ppo/cnn-scn-8/seed-2"
+    with pytest.raises(ScnError, match="not a run directory"):
+        read_config(tmp_path)
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(ScnError, match="corrupt"):
+        read_config(tmp_path)
+    assert read_summary(tmp_path) is None and last_progress_timesteps(tmp_path) is None
+    (tmp_path / "episodes.csv").write_text("timesteps,return,length\n10,1.5,10\n20,2.5,10\n3")
+    with pytest.raises(ValueError, match="line 4"):
+        read_episodes(tmp_path)
+    steps, returns = read_episodes(tmp_path, tolerate_torn_tail=True)
+    assert steps.tolist() == [10, 20] and returns.tolist() == [1.5, 2.5]
+    (tmp_path / "progress.csv").write_text("iteration,timesteps\n1,2048\n2,40")
+    assert last_progress_timesteps(tmp_path) == 40
+
+
+def test_summary_record_round_trip():
+    from scn.trainers import Summary
+
+    doc = {"algo": "es", "env_id": "Hopper-v5", "policy": "scn-16", "seed": 1, "timesteps": 9,
+           "episodes": 2, "average_episodic_reward": 1.0, "final_reward": 2.0,
+           "wall_time_s": 0.5, "steps_per_second": 18.0, "status": "finished",
+           "generations": 3}
+    s = Summary.from_json(doc)
+    assert s.extra == {"generations": 3} and s.final_reward == 2.0
+    with pytest.raises(ScnError, match="lacks final_reward"):
+        Summary.from_json({k: v for k, v in doc.items() if k != "final_reward"})
+
+
+@pytest.mark.parametrize(("kwargs", "fragment"), [
+    ({"total_timesteps": 0}, "total_timesteps must be positive"),
+    ({"seed": -1}, "seed must be non-negative"),
+    ({"checkpoint_every": 0}, "checkpoint_every must be at least 1"),
+    ({"backend": "gpu"}, "unknown backend 'gpu'"),
+])
+def test_run_spec_validates_on_construction(kwargs, fragment):
+    from scn.trainers import RunSpec
+
+    args = {"env_id": "Hopper-v5", "policy": "scn-16", "seed": 1, "total_timesteps": 10,
+            **kwargs}
+    with pytest.raises(ScnError, match=fragment):
+        RunSpec(**args)

@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 import tyro
 
-from scn.cli import TrainCmd, main
+from scn.cli import main, train_cmd
 from scn.errors import ScnError
 from scn.experiments import sets
 from scn.experiments.sweep import (
@@ -107,12 +107,11 @@ def test_locomotor_driving_atari_grids():
     assert [c.policy for c in loco.cells[:3]] == ["loco-16", "scn-16", "mlp-64"]
     drive = sets.driving(seeds=(1,))
     assert dims(drive)["env_id"] == ["scn/Merge-v0", "scn/UnprotectedLeftTurn-v0"]
-    assert {c.backend for c in drive.cells if c.algo == "ppo"} == {"jax"}
-    es_cfgs = {(c.config.evaluator, c.config.population) for c in drive.cells if c.algo == "es"}
-    assert es_cfgs == {("jax", 120)}
+    assert {c.backend for c in drive.cells} == {"jax"}  # ES too: the one switch
+    assert {c.config.population for c in drive.cells if c.algo == "es"} == {120}
     assert {c.config.ent_coef for c in drive.cells if c.algo == "ppo"} == {0.03}
     assert drive.cells[0].run_dir == "scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1"
-    atari = sets.atari(ppo={"num_envs": 4})
+    atari = sets.atari(overrides={"ppo": {"num_envs": 4}})
     assert dims(atari)["seed"] == [0, 1, 2] and dims(atari)["total_timesteps"] == [10_000_000]
     assert {c.policy for c in atari.cells} == {"cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"}
     cfg = atari.cells[0].config
@@ -120,11 +119,18 @@ def test_locomotor_driving_atari_grids():
                                                                               0.01)
 
 
-def test_config_overrides_as_dataclass_or_mapping():
-    sw = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), ppo=PPOConfig(num_steps=64),
-                         es={"population": 4})
+def test_config_overrides_per_trainer():
+    sw = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,),
+                         overrides={"ppo": {"num_steps": 64}, "es": {"population": 4}})
     by_algo = {c.algo: c.config for c in sw.cells}
     assert by_algo["ppo"] == PPOConfig(num_steps=64) and by_algo["es"] == ESConfig(population=4)
+    # an override equal to the class default still replaces the set's own setting
+    drive = sets.driving(seeds=(1,), overrides={"ppo": {"ent_coef": 0.0}})
+    assert {c.config.ent_coef for c in drive.cells if c.algo == "ppo"} == {0.0}
+    with pytest.raises(ScnError, match="settings for es were given, but the grid trains with ppo"):
+        sets.driving(seeds=(1,), algos=("ppo",), overrides={"es": {"sigma": 0.2}})
+    with pytest.raises(ScnError, match="has no field"):
+        sets.ablation(overrides={"ppo": {"no_such_field": 1}})
 
 
 def test_registry_lists_every_set():
@@ -145,8 +151,8 @@ def test_registry_lists_every_set():
     ({"algos": ()}, "empty grid: --algos"),
     ({"algos": ("acktr",)}, "trains with ppo, es only"),
     ({"sizes": (0,)}, "--sizes must be positive"),
-    ({"ppo": {"num_stepz": 3}}, "has no field(s) num_stepz"),
-    ({"ppo": {"num_minibatches": 7}}, "must divide"),
+    ({"overrides": {"ppo": {"num_stepz": 3}}}, "has no field(s) num_stepz"),
+    ({"overrides": {"ppo": {"num_minibatches": 7}}}, "must divide"),
 ])
 def test_bad_options(kwargs, fragment):
     with pytest.raises(ScnError) as err:
@@ -198,11 +204,11 @@ def test_train_args_parse_back_to_the_cell():
     cell = Cell("ppo", "InvertedPendulum-v5", "scn-16", 3, 256, cfg, checkpoint_every=1)
     args = cell.train_args("/tmp/x", resume=True)
     assert "--ppo.no-anneal-lr" in args and "--ppo.clip-coef" not in args
-    cmd = tyro.cli(TrainCmd, args=args[1:])
+    cmd = tyro.cli(train_cmd(), args=args[1:])
     assert cmd.ppo == cfg and cmd.resume and cmd.seed == 3 and cmd.total_timesteps == 256
     assert cmd.checkpoint_every == 1 and cmd.out == "/tmp/x" and cmd.policy == "scn-16"
     es = Cell("es", "Hopper-v5", "scn-16", 1, 500, {"population": 4, "ray_address": "auto"})
-    cmd = tyro.cli(TrainCmd, args=es.train_args("/tmp/y", resume=False)[1:])
+    cmd = tyro.cli(train_cmd(), args=es.train_args("/tmp/y", resume=False)[1:])
     assert cmd.es == ESConfig(population=4, ray_address="auto") and not cmd.resume
     # the trainer's own config.json, less version and commit
     assert cell.expected_config()["ppo"]["num_steps"] == 64
@@ -212,7 +218,7 @@ def test_train_args_parse_back_to_the_cell():
 # -- the manifest ------------------------------------------------------------------------------
 def test_manifest_round_trip(tmp_path):
     sw = sets.learned_structure(envs=("Hopper-v5",), seeds=(1, 2), budget=1000,
-                                ppo={"num_steps": 64, "num_minibatches": 2})
+                                overrides={"ppo": {"num_steps": 64, "num_minibatches": 2}})
     assert Sweep.from_json(json.loads(json.dumps(sw.to_json()))) == sw
     write_manifest(sw, tmp_path)
     doc = json.loads((tmp_path / "sweep.json").read_text())

@@ -1,6 +1,6 @@
 """The paper's metrics and the across-env aggregates of the report, as small numpy functions.
 
-Per run (Section 5 of the paper, DESIGN section 4):
+Per run (Section 5 of the paper):
 
 * ``average_episodic_reward``: mean return over every training episode (sample efficiency);
 * ``final_reward``: mean return of the last 100 training episodes.

@@ -139,7 +139,7 @@ def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
 
 def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransformation:
     """Grad-norm clip + Adam with the annealed step size, on the raveled parameter vector:
-    ``optax.flatten`` turns ~13 small leaves into one, 8% off the update at ppo2's sizes
+    ``optax.flatten`` turns ~13 small leaves into one, which makes the update faster at ppo2's sizes
     (``benchmarks/ppo_update_layout.py``)."""
     return optax.flatten(optax.chain(
         optax.clip_by_global_norm(cfg.max_grad_norm),
@@ -152,8 +152,8 @@ def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
     """``[update_epochs, batch_size]`` int32: the sample order of each epoch of one iteration.
 
     Drawn on the host, from ``(seed, iteration)`` alone, so a resumed run draws the same ones:
-    XLA:CPU sorts slowly, and ``jax.random.permutation`` of 8192 samples took 4.8 ms here against
-    numpy's 0.11 ms (``benchmarks/train_loop_overheads.py``).
+    XLA:CPU sorts slowly: ``jax.random.permutation`` costs many times numpy's permutation
+    (``benchmarks/train_loop_overheads.py``, docs/benchmarks.md).
     """
     rng = np.random.default_rng([seed, iteration])
     return np.stack([rng.permutation(cfg.batch_size).astype(np.int32)

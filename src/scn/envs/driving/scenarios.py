@@ -31,7 +31,7 @@ collision (oriented boxes) against every traffic car.
 
 Arrays: ego and per-env fields are ``[*batch]``, per-traffic-car fields ``[M, *batch]``
 (vehicle axis first). ``step``/``reset`` use ``batch = ()``; ``step_batch``/``reset_batch`` use
-``batch = (B,)``, batch axis LAST (DESIGN section 7: layout decides the speed), and transpose
+``batch = (B,)``, batch axis LAST (the layout decides the speed: docs/benchmarks.md), and transpose
 observations and actions at the boundary. ``vmap(step)`` works too (its states are batch-first).
 ``take_env(state, i)`` picks env i out of a batch-last state.
 

@@ -1,0 +1,63 @@
+"""Explicit overrides: a trainer flag given on the command line wins over an experiment set's
+settings even when it equals the class default; flags of a trainer that does not run are refused;
+``--dry-run`` shows every field of every planned run and trains nothing."""
+
+import json
+
+import pytest
+
+from scn.cli import given_config_flags, main
+
+
+def plan(capsys, *args):
+    main(["experiment", "run", "driving", "--seeds", "1", "--dry-run", "--json", *args])
+    return json.loads(capsys.readouterr().out)["runs"]
+
+
+def configs(runs, algo):
+    return [r["config"] for r in runs if r["algo"] == algo]
+
+
+def test_driving_set_keeps_its_settings_without_flags(capsys):
+    runs = plan(capsys)
+    assert len(runs) == 8 and {r["backend"] for r in runs} == {"jax"}
+    assert {c["ent_coef"] for c in configs(runs, "ppo")} == {0.03}
+    assert {c["population"] for c in configs(runs, "es")} == {120}
+
+
+def test_flags_equal_to_the_class_defaults_still_win(capsys, tmp_path):
+    runs = plan(capsys, "--ppo.ent-coef", "0", "--es.population", "60", "--es.evaluator",
+                "serial", "--out", str(tmp_path / "runs"))
+    ppo, es = configs(runs, "ppo"), configs(runs, "es")
+    assert {c["ent_coef"] for c in ppo} == {0.0}
+    assert {c["num_envs"] for c in ppo} == {256}  # the set's other settings stay
+    assert {(c["population"], c["evaluator"]) for c in es} == {(60, "serial")}
+    assert not (tmp_path / "runs").exists()  # a dry run writes nothing
+
+
+def test_dry_run_text_lists_every_field(capsys):
+    main(["experiment", "run", "driving", "--seeds", "1", "--algos", "ppo", "--dry-run"])
+    out = capsys.readouterr().out
+    assert "dry run" in out and out.count("ppo: num_envs=256 ") == 4
+    assert "clip_reward=10.0" in out and "ent_coef=0.03" in out
+
+
+@pytest.mark.parametrize("argv", [
+    ["experiment", "run", "driving", "--algos", "ppo", "--es.sigma", "0.2", "--dry-run"],
+    ["sweep", "--envs", "Hopper-v5", "--algos", "es", "--ppo.learning-rate", "1", "--dry-run"],
+    ["train", "--env", "Hopper-v5", "--algo", "es", "--ppo.ent-coef", "0.01"],
+])
+def test_flags_of_a_trainer_that_does_not_run_are_refused(argv, capsys):
+    with pytest.raises(SystemExit) as err:
+        main(argv)
+    assert err.value.code == 2
+    line = capsys.readouterr().err.strip()
+    assert line.startswith("scn: error:") and "\n" not in line and "only" in line
+
+
+def test_given_config_flags_forms():
+    assert given_config_flags(["train", "--ppo.ent-coef=0", "--ppo.no-anneal-lr",
+                               "--es.num-workers", "3", "--ppo.learning_rate", "1e-3",
+                               "--policy", "x"]) == {
+        "ppo": frozenset({"ent_coef", "anneal_lr", "learning_rate"}),
+        "es": frozenset({"num_workers"})}
