@@ -17,13 +17,13 @@ import numpy as np
 from ppo_update_layout import best_ms
 from scn.policies import ActionSpace, make_critic, make_policy
 from scn.trainers.ppo import (
-    Batch,
     PPOConfig,
     PPOState,
     epoch_permutations,
     make_optimizer,
     make_update,
 )
+from scn.trainers.rollout import Batch
 
 OBS, ENVS, STEPS, EPOCHS = 52, 64, 128, 2
 

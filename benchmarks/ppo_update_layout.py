@@ -21,13 +21,13 @@ import optax
 from scn.policies import make_critic, make_policy
 from scn.trainers.common import linear_schedule
 from scn.trainers.ppo import (
-    Batch,
     PPOConfig,
     PPOState,
     epoch_permutations,
     make_optimizer,
     make_update,
 )
+from scn.trainers.rollout import Batch
 
 
 def best_ms(update, state, batch, permutations) -> float:
