@@ -38,14 +38,14 @@ def bench_env(env_id: str, num_envs: int = 1, steps: int = 1000, backend: BenchB
     from scn.envs import check_env_id, is_jax_env
 
     if num_envs < 1 or steps < 1:
-        raise ScnError("--num-envs and --steps must be at least 1")
+        raise ScnError("num_envs and steps must be at least 1")
     check_env_id(env_id)
     if backend == "auto":
         backend = "jax" if is_jax_env(env_id) else "gymnasium"
     if backend == "jax":
         return _bench_jax(env_id, num_envs, steps, seed)
     if is_jax_env(env_id) and backend == "envpool":
-        raise ScnError(f"{env_id} is JAX-native: use --backend jax or gymnasium")
+        raise ScnError(f"{env_id} is JAX-native: use backend 'jax' or 'gymnasium'")
     return _bench_host(env_id, num_envs, steps, backend, seed)
 
 
@@ -56,7 +56,7 @@ def _bench_jax(env_id: str, num_envs: int, steps: int, seed: int) -> BenchResult
     from scn.envs import is_jax_env, jax_env_ids, make_jax_env
 
     if not is_jax_env(env_id):
-        raise ScnError(f"--backend jax needs a JAX-native env ({', '.join(jax_env_ids())})")
+        raise ScnError(f"backend 'jax' needs a JAX-native env ({', '.join(jax_env_ids())})")
     env = make_jax_env(env_id)
     chunk = min(steps, 100)  # steps per jitted call
 
@@ -121,7 +121,7 @@ def bench_policy(spec: str, obs_dim: int, act_dim: int, batch: int = 1, algo: st
     from scn.policies import ActionSpace, InferencePolicy, make_policy
 
     if batch < 1 or repeats < 1:
-        raise ScnError("--batch and --repeats must be at least 1")
+        raise ScnError("batch and repeats must be at least 1")
     policy = make_policy(spec, algo, (obs_dim,), ActionSpace.box(act_dim))
     params = policy.init(jax.random.key(0))
     host = InferencePolicy(policy, params)

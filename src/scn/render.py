@@ -24,7 +24,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
 
     out = Path(out)
     if out.suffix.lower() not in (".gif", ".png"):
-        raise ScnError(f"--out must end in .gif or .png, got {out.name!r}")
+        raise ScnError(f"the output file must end in .gif or .png, got {out.name!r}")
     policy = None
     if run_dir is not None:
         from scn.evaluate import load_run
@@ -32,12 +32,12 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
         policy, config = load_run(run_dir)
         env_id = env_id or config["env_id"]
     if env_id is None:
-        raise ScnError("give --env ENV_ID with --random")
+        raise ScnError("random actions need an env id (scn render --env ENV_ID --random)")
     if not is_jax_env(env_id):
         raise ScnError(f"scn render draws the driving envs ({', '.join(jax_env_ids())}), "
                        f"not {env_id}")
     if max_steps is not None and max_steps < 1:
-        raise ScnError("--max-steps must be at least 1")
+        raise ScnError(f"max_steps must be at least 1, got {max_steps}")
     env = make_jax_env(env_id)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     state, obs = reset(jax.random.key(seed))

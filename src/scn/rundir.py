@@ -149,8 +149,8 @@ class RunDir:
     # -- creation and resumption -------------------------------------------------------------
     def _create(self) -> None:
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise ScnError(f"run directory {self.path} already exists; pass --resume to continue "
-                           "it, or choose another --out")
+            raise ScnError(f"run directory {self.path} already exists; resume it (scn train "
+                           "--resume) or choose another directory")
         self.path.mkdir(parents=True, exist_ok=True)
         self.ckpt_dir.mkdir()
         atomic_write(self.path / CONFIG,

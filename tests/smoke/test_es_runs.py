@@ -168,3 +168,23 @@ def test_es_cli_bad_input(tmp_path):
                              timeout=120)
         assert res.returncode == 2 and fragment in res.stderr, res.stderr
         assert "Traceback" not in res.stderr and not out.exists()
+
+
+def test_checkpoint_of_the_trainer_before_the_contract_resumes(serial_run, tmp_path):
+    """ES checkpoints written before the shared lifecycle named the counter "generation"."""
+    from flax import serialization
+
+    out = tmp_path / "old"
+
+    def stop(info):
+        if info.timesteps >= 1000:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(RUN, CFG, str(out), progress=stop)
+    latest = out / "checkpoints" / "latest.ckpt"
+    doc = serialization.msgpack_restore(latest.read_bytes())
+    doc["state"]["generation"] = doc["state"].pop("iteration")
+    latest.write_bytes(serialization.msgpack_serialize(doc))
+    train(RUN, CFG, str(out), resume=True)
+    assert_same_run(serial_run, out)

@@ -285,7 +285,7 @@ def test_make_executor_inline():
     assert make_executor("inline", 1).slots == 1
     with pytest.raises(ScnError, match="one run at a time"):
         make_executor("inline", 2)
-    with pytest.raises(ScnError, match="needs --executor ray"):
+    with pytest.raises(ScnError, match="needs the ray executor"):
         make_executor("inline", None, "auto")
     with pytest.raises(ScnError, match="accepted: local, ray, inline"):
         make_executor("remote")

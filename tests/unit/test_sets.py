@@ -143,14 +143,14 @@ def test_registry_lists_every_set():
 
 # -- bad input ---------------------------------------------------------------------------------
 @pytest.mark.parametrize(("kwargs", "fragment"), [
-    ({"budget": 0}, "--budget must be a positive"),
-    ({"budget": -5}, "--budget must be a positive"),
-    ({"seeds": ()}, "empty grid: --seeds"),
+    ({"budget": 0}, "budget must be a positive"),
+    ({"budget": -5}, "budget must be a positive"),
+    ({"seeds": ()}, "empty grid: no seeds"),
     ({"seeds": (1, -2)}, "non-negative"),
-    ({"envs": ()}, "empty grid: --envs"),
-    ({"algos": ()}, "empty grid: --algos"),
+    ({"envs": ()}, "empty grid: no envs"),
+    ({"algos": ()}, "empty grid: no algos"),
     ({"algos": ("acktr",)}, "trains with ppo, es only"),
-    ({"sizes": (0,)}, "--sizes must be positive"),
+    ({"sizes": (0,)}, "sizes must be positive"),
     ({"overrides": {"ppo": {"num_stepz": 3}}}, "has no field(s) num_stepz"),
     ({"overrides": {"ppo": {"num_minibatches": 7}}}, "must divide"),
 ])
@@ -268,17 +268,17 @@ def test_experiment_list(capsys):
 
 @pytest.mark.parametrize(("args", "fragment"), [
     (["experiment", "run", "nope"], "unknown experiment 'nope'"),
-    (["experiment", "run", "scn-vs-mlp", "--seeds"], "empty grid: --seeds"),
+    (["experiment", "run", "scn-vs-mlp", "--seeds"], "empty grid: no seeds"),
     (["experiment", "run", "scn-vs-mlp", "--seeds", "1,x"], "--seeds takes integers"),
     (["experiment", "run", "scn-vs-mlp", "--seeds", "1,-2"], "non-negative"),
-    (["experiment", "run", "scn-vs-mlp", "--budget", "0"], "--budget must be a positive"),
+    (["experiment", "run", "scn-vs-mlp", "--budget", "0"], "budget must be a positive"),
     (["experiment", "run", "scn-vs-mlp", "--envs", "HalfCheetah-v9"], "did you mean HalfCheetah"),
     (["experiment", "run", "atari"], "pip install 'scn[atari]'"),
     (["experiment", "run", "driving", "--envs", "scn/Merj-v0"], "did you mean scn/Merge-v0"),
-    (["sweep", "--envs", "Hopper-v5", "--policies"], "empty grid: --policies"),
+    (["sweep", "--envs", "Hopper-v5", "--policies"], "empty grid: no policies"),
     (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
      "does not answer"),
-    (["sweep", "--envs", "Hopper-v5", "--ray-address", "auto"], "needs --executor ray"),
+    (["sweep", "--envs", "Hopper-v5", "--ray-address", "auto"], "needs the ray executor"),
 ])
 def test_bad_cli_input(tmp_path, capsys, args, fragment):
     if "atari" in args:

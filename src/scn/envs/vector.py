@@ -164,11 +164,11 @@ class GymnasiumEnvs(HostEnvs):
 
 class EnvpoolEnvs(HostEnvs):
     def __init__(self, env_id: str, num_envs: int, seed: int):
-        require("envpool", "envpool", "--backend envpool")
+        require("envpool", "envpool", "backend 'envpool'")
         import envpool
 
         if env_id not in envpool.list_all_envs():
-            raise ScnError(f"envpool has no task {env_id!r}; use --backend gymnasium")
+            raise ScnError(f"envpool has no task {env_id!r}; use backend 'gymnasium'")
         self.env = envpool.make_gymnasium(env_id, num_envs=num_envs, seed=seed)
         self.num_envs = num_envs
         self.observation_space = self.env.observation_space
@@ -210,11 +210,11 @@ class EnvpoolEnvs(HostEnvs):
 def make_host_envs(env_id: str, num_envs: int, seed: int,
                    backend: Backend = "gymnasium") -> HostEnvs:
     if num_envs < 1:
-        raise ScnError(f"--num-envs must be at least 1, got {num_envs}")
+        raise ScnError(f"num_envs must be at least 1, got {num_envs}")
     if backend == "gymnasium":
         return GymnasiumEnvs(env_id, num_envs, seed)
     if backend == "envpool":
         return EnvpoolEnvs(env_id, num_envs, seed)
     if backend == "jax":
-        raise ScnError("--backend jax runs JAX-native envs inside XLA; it has no host envs")
+        raise ScnError("backend 'jax' runs JAX-native envs inside XLA; it has no host envs")
     raise ScnError(f"unknown backend {backend!r}: accepted: {', '.join(BACKENDS)}")

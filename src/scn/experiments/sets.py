@@ -79,16 +79,16 @@ def check_grid_options(budget: int, seeds: Sequence[int], envs: Sequence[str],
     """Refuse an empty or malformed grid; ``allowed_algos`` defaults to every trainer."""
     allowed_algos = tuple(trainers()) if allowed_algos is None else allowed_algos
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise ScnError(f"--budget must be a positive number of env steps, got {budget!r}")
+        raise ScnError(f"budget must be a positive number of env steps, got {budget!r}")
     if not seeds:
-        raise ScnError("empty grid: --seeds lists no seeds")
+        raise ScnError("empty grid: no seeds")
     bad = [s for s in seeds if not isinstance(s, int) or s < 0]
     if bad:
         raise ScnError(f"seeds must be non-negative integers, got {', '.join(map(str, bad))}")
     if not envs:
-        raise ScnError("empty grid: --envs lists no envs")
+        raise ScnError("empty grid: no envs")
     if not algos:
-        raise ScnError("empty grid: --algos lists no algorithms")
+        raise ScnError("empty grid: no algos")
     wrong = [a for a in algos if a not in allowed_algos]
     if wrong:
         raise ScnError(f"experiment {experiment!r} trains with {', '.join(allowed_algos)} only, "
@@ -106,7 +106,7 @@ def grid(algos: Sequence[str], envs: Sequence[str], policies: Sequence[str],
     Overrides for a trainer the grid does not run are refused.
     """
     if not policies:
-        raise ScnError("empty grid: --policies lists no policies")
+        raise ScnError("empty grid: no policies")
     overrides, bases = dict(overrides or {}), dict(bases or {})
     unused = sorted(set(overrides) - set(algos))
     if unused:
@@ -148,7 +148,7 @@ def scn_vs_mlp(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     check_grid_options(budget, seeds, envs, algos, "scn-vs-mlp")
     bad = [n for n in sizes if not isinstance(n, int) or n < 1]
     if bad:
-        raise ScnError(f"--sizes must be positive integers, got {', '.join(map(str, bad))}")
+        raise ScnError(f"sizes must be positive integers, got {', '.join(map(str, bad))}")
     policies = _unique(["scn-16", "mlp-64"] + [f"{kind}-{n}" for kind in ("scn", "mlp")
                                                for n in sizes])
     cells = grid(algos, envs, policies, seeds, budget, overrides, checkpoint_every)
@@ -171,7 +171,7 @@ def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
     check_grid_options(budget, seeds, envs, algos, "robustness")
     levels = tuple(float(x) for x in noise_levels)
     if not levels or any(x < 0 for x in levels):
-        raise ScnError("--noise-levels must list non-negative stds")
+        raise ScnError("noise_levels must list non-negative stds")
     cells = grid(algos, envs, ("scn-16", "mlp-64"), seeds, budget, overrides, checkpoint_every)
     evals = []
     for cell in cells:

@@ -130,7 +130,7 @@ class Executor(ABC):
 
 def _check_workers(workers: int | None) -> None:
     if workers is not None and workers < 1:
-        raise ScnError(f"--workers must be at least 1, got {workers}")
+        raise ScnError(f"workers must be at least 1, got {workers}")
 
 
 class LocalExecutor(Executor):
@@ -280,12 +280,12 @@ def make_executor(kind: str, workers: int | None = None, ray_address: str | None
     if kind not in EXECUTORS:
         raise ScnError(f"unknown executor {kind!r}: accepted: {', '.join(EXECUTORS)}")
     if kind != "ray" and ray_address is not None:
-        raise ScnError("--ray-address needs --executor ray")
+        raise ScnError("a Ray address needs the ray executor")
     if kind == "local":
         return LocalExecutor(workers)
     if kind == "ray":
         return RayExecutor(workers, ray_address)
     _check_workers(workers)
     if workers not in (None, 1):
-        raise ScnError(f"the inline executor trains one run at a time: --workers 1, not {workers}")
+        raise ScnError(f"the inline executor trains one run at a time: workers 1, not {workers}")
     return InlineExecutor()
