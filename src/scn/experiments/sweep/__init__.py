@@ -82,13 +82,12 @@ from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import MANIFEST, load_manifest, write_manifest
 from scn.experiments.sweep.plan import Plan, plan_run
 from scn.experiments.sweep.scheduler import Scheduler, SweepResult, run_sweep
-from scn.rundir import env_dirname
 
 __all__ = [
     "EXECUTORS", "MANIFEST", "MANIFEST_FORMAT", "Algo", "Cell", "Echo", "Evaluation",
     "EvaluationCounts", "Executor", "InlineExecutor", "Job", "LocalExecutor", "Module", "Noise",
     "Outcome", "Plan", "RayExecutor", "RunLock", "Scheduler", "Sweep", "SweepResult", "algos",
-    "env_dirname", "error_line", "evaluate_one", "load_manifest", "make_executor",
+    "error_line", "evaluate_one", "load_manifest", "make_executor",
     "non_default_fields", "plan_run", "run_evaluations", "run_sweep", "run_train_command",
     "train_command", "with_overrides", "write_manifest",
 ]

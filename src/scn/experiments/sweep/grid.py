@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scn.errors import ScnError
-from scn.rundir import env_dirname, run_path
+from scn.rundir import run_path
 from scn.trainers.base import RunSpec, Trainer, config_doc, get_trainer, trainers
 
 Algo = str
@@ -223,7 +223,7 @@ class Evaluation:
     @property
     def output(self) -> str:
         """The JSON file, relative to the runs directory."""
-        return (f"evals/{env_dirname(self.env_id)}/{self.algo}/{self.label}/seed-{self.seed}/"
+        return (f"evals/{run_path(self.env_id, self.algo, self.label, self.seed)}/"
                 f"{self.module}_{self.noise}_{self.noise_std:g}.json")
 
     def to_json(self) -> dict[str, Any]:
