@@ -1,7 +1,10 @@
-"""Running mean / variance (Chan et al. parallel merge), shared by trainers and inference.
+"""Baselines' VecNormalize semantics: running mean / variance (Chan et al. parallel merge),
+observation normalisation and reward scaling, shared by trainers and inference.
 
-A NamedTuple of arrays, so it is a JAX pytree (usable inside ``jit``) and works on numpy arrays
-in host loops alike: every operation below uses array methods common to both.
+``RunningMeanStd`` is a NamedTuple of arrays, so it is a JAX pytree (usable inside ``jit``), and
+it works on numpy arrays in host loops alike: every function below runs on numpy and jax arrays
+(array methods common to both, or the array's own namespace). The numba kernels of the host
+rollout (``scn.trainers.host_kernels``) compute the same and are tested against these.
 """
 
 from __future__ import annotations
@@ -9,6 +12,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+
+EPSILON = 1e-8
+"""VecNormalize's epsilon under the square root of the variance."""
 
 
 class RunningMeanStd(NamedTuple):
@@ -48,12 +54,14 @@ class RunningMeanStd(NamedTuple):
             self.count * other.count / total)
         return RunningMeanStd(mean, m2 / total, total)
 
-    def normalize(self, x, clip: float = 10.0, epsilon: float = 1e-8):
-        """``clip((x - mean) / sqrt(var + eps), -clip, clip)``."""
-        z = (x - self.mean) / (self.var + epsilon) ** 0.5
-        if isinstance(z, np.ndarray):  # np.minimum/maximum: a third of ndarray.clip's overhead
-            return np.minimum(np.maximum(z, -clip), clip)
-        return z.clip(-clip, clip)
+    def normalize(self, x, clip: float = 10.0, epsilon: float = EPSILON):
+        """``clip((x - mean) / sqrt(var + eps), -clip, clip)``.
+
+        The square root is written ``** 0.5``: numpy computes it as ``sqrt``, but XLA compiles
+        it to a power, which rounds differently from ``stddev``'s ``sqrt``; recorded runs of the
+        JAX collector depend on the last bit, so the two forms stay as they were.
+        """
+        return standardize(x, self.mean, (self.var + epsilon) ** 0.5, clip)
 
     def to_dict(self) -> dict:
         return {"mean": np.asarray(self.mean), "var": np.asarray(self.var),
@@ -65,3 +73,50 @@ class RunningMeanStd(NamedTuple):
         if mean.ndim == 0:  # scalar statistics stay Python floats (cheap per-step arithmetic)
             return RunningMeanStd(float(mean), float(var), float(d["count"]))
         return RunningMeanStd(mean, var, float(d["count"]))
+
+
+def _namespace(x):
+    """The array module of ``x``: jax.numpy for jax arrays, numpy otherwise (Python floats)."""
+    space = getattr(x, "__array_namespace__", None)
+    return np if space is None else space()
+
+
+def stddev(var, epsilon: float = EPSILON):
+    """``sqrt(var + epsilon)``: the divisor of the reward scaling and of frozen observation
+    normalisers (``RunningMeanStd.normalize`` writes it ``** 0.5``, see there)."""
+    return _namespace(var).sqrt(var + epsilon)
+
+
+def standardize(x, mean, std, clip: float):
+    """``clip((x - mean) / std, -clip, clip)``, with ``std`` from ``stddev`` (computed once where
+    the statistics are frozen, as in an ES generation)."""
+    return _clip((x - mean) / std, clip)
+
+
+def _clip(z, clip: float):
+    if isinstance(z, np.ndarray):  # np.minimum/maximum: a third of ndarray.clip's overhead
+        return np.minimum(np.maximum(z, -clip), clip)
+    return _namespace(z).clip(z, -clip, clip)
+
+
+def observe(obs_rms: RunningMeanStd, obs, clip: float):
+    """VecNormalize's observation step: add the batch ``obs [N, *shape]`` to the statistics,
+    then normalise it with the updated ones. Returns ``(obs_rms, normalised obs)``."""
+    obs_rms = obs_rms.update(obs)
+    return obs_rms, obs_rms.normalize(obs, clip)
+
+
+def scale_reward(ret_rms: RunningMeanStd, ret, reward, done, gamma: float, clip: float,
+                 epsilon: float = EPSILON):
+    """VecNormalize's reward step for one env step of ``N`` envs.
+
+    The running discounted return ``ret [N]`` takes the step's ``reward [N]``, its statistics
+    (scalar ``ret_rms``) take ``ret``, the reward is divided by their std and clipped, and
+    ``ret`` restarts at 0 where the episode ended (``done [N]``), as it does in Baselines.
+    Dividing by the std of the discounted return, not of the reward, gives the returns the
+    value function learns roughly unit scale. Returns ``(ret_rms, ret, scaled reward)``.
+    """
+    ret = ret * gamma + reward
+    ret_rms = ret_rms.update(ret)
+    scaled = _clip(reward / stddev(ret_rms.var, epsilon), clip)
+    return ret_rms, ret * (1.0 - done), scaled

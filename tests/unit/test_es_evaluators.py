@@ -8,8 +8,10 @@ from scn.trainers.es import merge_obs_stats
 from scn.trainers.evaluators import (
     MemberResults,
     MemberRunner,
+    ObsNormalizer,
     SerialEvaluator,
     Task,
+    member_thetas,
     perturbation,
     split_members,
 )
@@ -97,3 +99,30 @@ def test_concat_sorts_by_member():
                       np.zeros((1, 1)), np.zeros((1, 1)))
     out = MemberResults.concat([a, b])
     assert out.members.tolist() == [0, 1, 2] and out.returns.tolist() == [0.0, 10.0, 20.0]
+
+
+def test_member_thetas_are_mirrored_and_do_not_depend_on_the_subset():
+    task = make_task(50, h=4, seed=2)
+    everyone = member_thetas(task, np.arange(8))
+    assert everyone.dtype == np.float32 and everyone.shape == (8, 50)
+    for i, seed in enumerate(task.noise_seeds):
+        step = np.float32(0.1) * perturbation(seed, 50)
+        np.testing.assert_array_equal(everyone[i], task.theta + step)
+        np.testing.assert_array_equal(everyone[i + 4], task.theta - step)
+    np.testing.assert_array_equal(member_thetas(task, np.array([6, 1])), everyone[[6, 1]])
+
+
+def test_obs_normalizer_is_the_clipped_standardisation_on_numpy_and_jax():
+    import jax
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(1)
+    mean, var = rng.normal(size=3), rng.uniform(0.1, 3.0, 3)
+    obs = rng.normal(0.0, 4.0, (10, 3))
+    z = ObsNormalizer.of(mean, var, 1.5)(obs)
+    np.testing.assert_array_equal(z, np.clip((obs - mean) / np.sqrt(var + 1e-8), -1.5, 1.5))
+    assert (np.abs(z) == 1.5).any()
+    jz = jax.jit(lambda o, m, v, c: ObsNormalizer.of(m, v, c)(o))(
+        jnp.asarray(obs, jnp.float32), jnp.asarray(mean, jnp.float32),
+        jnp.asarray(var, jnp.float32), 1.5)
+    np.testing.assert_allclose(np.asarray(jz), z, rtol=1e-5, atol=1e-6)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from scn.policies import ActionSpace, make_policy, numpy_forward
-from scn.running_stats import RunningMeanStd
+from scn.running_stats import RunningMeanStd, observe, scale_reward
 from scn.trainers.host_kernels import (
     HostMeanStd,
     PackedPolicy,
@@ -13,6 +13,7 @@ from scn.trainers.host_kernels import (
     _tanh,
     host_act,
     host_act_categorical,
+    host_observe,
     host_settings,
     host_step,
 )
@@ -152,3 +153,38 @@ def test_host_in_place_stats_match_the_immutable_ones(shape, batch):
     np.testing.assert_allclose(snap.var, ref.var, rtol=1e-9)
     assert snap.count == ref.count == 3.0 + 200 * batch
     assert isinstance(snap.mean, float) == (shape == ())
+
+
+@pytest.mark.parametrize("num_envs", [1, 4])
+def test_host_observe_is_running_stats_vecnormalize(num_envs):
+    """The compiled reward scaling and obs normalisation against their owner, scn.running_stats
+    (scale_reward, observe), over a few hundred steps with episode ends."""
+    gamma, clip_obs, clip_reward, steps = 0.99, 3.0, 2.0, 300
+    policy, _ = policy_and_params("mlp-8")
+    rng = np.random.default_rng(7)
+    r = Rollout.allocate(policy, np.zeros((steps, num_envs, ACT), np.float32))
+    obs_stats = HostMeanStd(RunningMeanStd.zeros((OBS,)))
+    ret_stats = HostMeanStd(RunningMeanStd(0.0, 1.0, 1e-4))
+    ret = np.zeros(num_envs)
+    settings = host_settings(gamma, clip_obs, clip_reward, True, True)
+    ref_obs, ref_ret_stats = RunningMeanStd.zeros((OBS,)), RunningMeanStd(0.0, 1.0, 1e-4)
+    ref_ret = np.zeros(num_envs)
+    for t in range(steps):
+        raw = rng.normal(np.arange(OBS), 1.0 + np.arange(OBS), (num_envs, OBS))
+        reward = rng.normal(1.0, 4.0, num_envs) * (10.0 if t % 97 == 5 else 1.0)
+        done = rng.random(num_envs) < 0.03
+        host_observe(t, raw, reward, done, r.obs, r.rewards, r.dones, obs_stats.buf,
+                     ret_stats.buf, ret, settings)
+        ref_ret_stats, ref_ret, scaled = scale_reward(ref_ret_stats, ref_ret, reward, done,
+                                                      gamma, clip_reward)
+        ref_obs, obs_n = observe(ref_obs, raw, clip_obs)
+        np.testing.assert_allclose(r.rewards[t], scaled, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(r.obs[t + 1], obs_n, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(ret, ref_ret, rtol=1e-12, atol=1e-12)
+    snap = ret_stats.snapshot()
+    np.testing.assert_allclose([snap.mean, snap.var, snap.count],
+                               [ref_ret_stats.mean, ref_ret_stats.var, ref_ret_stats.count],
+                               rtol=1e-9)
+    np.testing.assert_allclose(obs_stats.snapshot().var, ref_obs.var, rtol=1e-9)
+    assert r.dones.any() and (np.abs(r.rewards) == clip_reward).any()
+    assert (np.abs(r.obs[1:]) == clip_obs).any()

@@ -2,7 +2,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from scn.running_stats import RunningMeanStd
+from scn.running_stats import (
+    EPSILON,
+    RunningMeanStd,
+    observe,
+    scale_reward,
+    standardize,
+    stddev,
+)
 
 
 def test_matches_numpy_over_batches():
@@ -34,3 +41,67 @@ def test_normalize_and_jit():
     updated = jax.jit(lambda s, x: s.update(x))(jstats, jnp.ones((5, 1)))
     assert isinstance(updated, RunningMeanStd)
     np.testing.assert_allclose(updated.count, 15.0)
+
+
+def _reference_reward_scaling(rewards, dones, gamma, clip):
+    """Baselines' VecNormalize reward scaling written out step by step, in float64."""
+    ret, stats, out = np.zeros(rewards.shape[1]), RunningMeanStd(0.0, 1.0, 1e-4), []
+    for reward, done in zip(rewards, dones, strict=True):
+        ret = ret * gamma + reward
+        stats = stats.update(ret)
+        out.append(np.clip(reward / np.sqrt(stats.var + 1e-8), -clip, clip))
+        ret = np.where(done, 0.0, ret)
+    return np.array(out), ret
+
+
+def test_scale_reward_is_vecnormalize_on_numpy_and_under_jit():
+    rng = np.random.default_rng(4)
+    steps, n, gamma, clip = 200, 3, 0.95, 0.5
+    rewards = rng.normal(0.5, 3.0, (steps, n))
+    dones = rng.random((steps, n)) < 0.05
+    expected, expected_ret = _reference_reward_scaling(rewards, dones, gamma, clip)
+    stats, ret, got = RunningMeanStd(0.0, 1.0, 1e-4), np.zeros(n), []
+    for reward, done in zip(rewards, dones, strict=True):
+        stats, ret, scaled = scale_reward(stats, ret, reward, done, gamma, clip)
+        got.append(scaled)
+    np.testing.assert_allclose(np.array(got), expected, rtol=1e-12)
+    np.testing.assert_allclose(ret, expected_ret, rtol=1e-12)
+    assert (np.abs(expected) == clip).any() and dones.any()
+
+    @jax.jit
+    def run(rewards, dones):
+        def step(c, x):
+            stats, ret = c
+            stats, ret, scaled = scale_reward(stats, ret, x[0], x[1], gamma, clip)
+            return (stats, ret), scaled
+        init = (RunningMeanStd(jnp.float32(0.0), jnp.float32(1.0), jnp.float32(1e-4)),
+                jnp.zeros(n))
+        return jax.lax.scan(step, init, (rewards, dones))
+
+    (_, jret), jgot = run(jnp.asarray(rewards, jnp.float32), jnp.asarray(dones))
+    np.testing.assert_allclose(np.asarray(jgot), expected, rtol=2e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(jret), expected_ret, rtol=1e-4, atol=1e-4)
+
+
+def test_observe_updates_then_normalises_with_the_new_statistics():
+    x = np.random.default_rng(5).normal(2.0, 3.0, (6, 2))
+    start = RunningMeanStd.zeros((2,))
+    stats, z = observe(start, x, clip=1.0)
+    for a, b in zip(stats, start.update(x), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(z, stats.normalize(x, 1.0))
+    assert (np.abs(z) == 1.0).any()
+
+
+def test_standardize_and_stddev_agree_with_normalize_on_numpy_and_jax():
+    rng = np.random.default_rng(6)
+    stats = RunningMeanStd(rng.normal(size=4), rng.uniform(0.1, 4.0, 4), 10.0)
+    x = rng.normal(0.0, 5.0, (20, 4))
+    z = standardize(x, stats.mean, stddev(stats.var), 2.0)
+    np.testing.assert_array_equal(z, stats.normalize(x, 2.0))  # numpy: the same bits
+    np.testing.assert_array_equal(z, np.clip((x - stats.mean) / np.sqrt(stats.var + 1e-8), -2, 2))
+    jz = jax.jit(lambda x, m, v: standardize(x, m, stddev(v), 2.0))(
+        jnp.asarray(x, jnp.float32), jnp.asarray(stats.mean, jnp.float32),
+        jnp.asarray(stats.var, jnp.float32))
+    np.testing.assert_allclose(np.asarray(jz), z, rtol=1e-5, atol=1e-6)
+    assert stddev(3.0) == np.sqrt(3.0 + EPSILON)  # Python floats (host scalar statistics)

@@ -2,12 +2,12 @@
 
 from scn.policies.heads import Categorical, DiagGaussian
 from scn.policies.inference import InferencePolicy, SumPolicy, numpy_forward, pseudo_scn
+from scn.policies.layout import CPG, Affine, FlatLayout, Layers, ravel, read_layers, to_params
 from scn.policies.modules import MLP, SCN, Linear, Locomotor, NatureCNN
 from scn.policies.params import (
     ParamCount,
     count_params,
     load_policy,
-    ravel,
     read_policy_file,
     save_policy,
 )
@@ -15,13 +15,17 @@ from scn.policies.policy import ActionSpace, Critic, Policy, make_critic, make_p
 from scn.policies.specs import PolicySpec, parse_spec
 
 __all__ = [
+    "CPG",
     "MLP",
     "SCN",
     "ActionSpace",
+    "Affine",
     "Categorical",
     "Critic",
     "DiagGaussian",
+    "FlatLayout",
     "InferencePolicy",
+    "Layers",
     "Linear",
     "Locomotor",
     "NatureCNN",
@@ -37,6 +41,8 @@ __all__ = [
     "parse_spec",
     "pseudo_scn",
     "ravel",
+    "read_layers",
     "read_policy_file",
     "save_policy",
+    "to_params",
 ]

@@ -1,29 +1,26 @@
 """Host-side inference: numpy in, numpy out, no jit dispatch per step.
 
-A jitted JAX call costs ~70 us to dispatch on the development machine, while the numpy forward of a
-64x64 MLP costs ~10 us (DESIGN section 2; our figures in docs/benchmarks.md), so CPU-simulator
-rollouts call the numpy forward built here. CNN specs (Atari) run a jitted forward instead: their
-convolutions are too slow in numpy and their envs come in batches anyway.
+Dispatching a jitted JAX call costs several times the numpy forward of a small MLP
+(docs/benchmarks.md), so CPU-simulator rollouts call the numpy forward built here. CNN specs
+(Atari) run a jitted forward instead: their convolutions are too slow in numpy and their envs
+come in batches anyway.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import numpy as np
 
 from scn.errors import ScnError
+from scn.policies.layout import CPG, Affine, read_layers
 from scn.policies.modules import View
 from scn.policies.policy import Params, Policy
 from scn.running_stats import RunningMeanStd
 
 Forward = Callable[[np.ndarray, np.ndarray | None, View], np.ndarray]
-
-
-def _np_tree(params: Params) -> dict[str, Any]:
-    return jax.tree.map(lambda a: np.asarray(a, np.float32), params["params"])
+Stream = Callable[[np.ndarray, np.ndarray | None], np.ndarray]  # (obs, t) -> output
 
 
 def _stacked_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -31,13 +28,12 @@ def _stacked_matmul(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.matmul(x[:, None, :], w)[:, 0, :]
 
 
-def _np_mlp(tree: dict, act: Callable, mm: Callable) -> Callable[[np.ndarray], np.ndarray]:
-    n_hidden = sum(1 for k in tree if k.startswith("hidden_"))
-    layers = [(tree[f"hidden_{i}"]["kernel"], tree[f"hidden_{i}"]["bias"]) for i in range(n_hidden)]
-    w_out, b_out = tree["out"]["kernel"], tree["out"].get("bias")
+def _np_mlp(layers: tuple[Affine, ...], act: Callable, mm: Callable) -> Stream:
+    hidden = [(a.kernel, a.bias) for a in layers[:-1]]
+    w_out, b_out = layers[-1].kernel, layers[-1].bias
 
-    def forward(x: np.ndarray) -> np.ndarray:
-        for w, b in layers:
+    def forward(x: np.ndarray, t=None) -> np.ndarray:
+        for w, b in hidden:
             x = act(mm(x, w) + b)
         y = mm(x, w_out)
         return y if b_out is None else y + b_out
@@ -45,9 +41,19 @@ def _np_mlp(tree: dict, act: Callable, mm: Callable) -> Callable[[np.ndarray], n
     return forward
 
 
-def _np_linear(tree: dict, mm: Callable) -> Callable[[np.ndarray], np.ndarray]:
-    kernel, bias = tree["kernel"], tree["bias"]
-    return lambda x: mm(x, kernel) + bias
+def _np_linear(layer: Affine, mm: Callable) -> Stream:
+    kernel, bias = layer.kernel, layer.bias
+    return lambda x, t=None: mm(x, kernel) + bias
+
+
+def _np_cpg(cpg: CPG) -> Stream:
+    amp, freq, phase = cpg.amplitude, cpg.frequency, cpg.phase
+
+    def forward(x: np.ndarray, t) -> np.ndarray:
+        t = np.broadcast_to(np.asarray(t, np.float32), x.shape[:-1])[..., None, None]
+        return np.sum(amp * np.sin(freq * t + phase), axis=-1)
+
+    return forward
 
 
 def numpy_forward(policy: Policy, params: Params, stacked: bool = False) -> Forward:
@@ -59,42 +65,28 @@ def numpy_forward(policy: Policy, params: Params, stacked: bool = False) -> Forw
     evaluates a whole population in one call per step). Each row is computed alone, so a member's
     output does not depend on which other members share the call.
     """
-    spec = policy.spec
-    if spec.cnn:
+    if policy.spec.cnn:
         if stacked:
             raise ScnError("population (stacked) inference is not available for CNN specs")
         jitted = jax.jit(policy.apply, static_argnames="view")
         return lambda obs, t=None, view="full": np.asarray(jitted(params, obs, t, view))
     mm = _stacked_matmul if stacked else np.matmul
-    body = _np_tree(params)["body"]
-    if spec.kind == "mlp":
-        mlp = _np_mlp(body, np.tanh, mm)
-        return lambda obs, t=None, view="full": mlp(obs)
-    if spec.kind == "linear":
-        lin = _np_linear(body, mm)
-        return lambda obs, t=None, view="full": lin(obs)
-    linear = _np_linear(body["linear"], mm)
-    if spec.kind == "scn":
-        nonlinear = _np_mlp(body["nonlinear"], np.tanh, mm)
+    layers = read_layers(policy, params)
+    linear = None if layers.linear is None else _np_linear(layers.linear, mm)
+    nonlinear = (_np_mlp(layers.mlp, np.tanh, mm) if layers.mlp is not None else
+                 _np_cpg(layers.cpg) if layers.cpg is not None else None)
+    if linear is None or nonlinear is None:  # one stream (mlp, linear): no views
+        only = nonlinear or linear
+        return lambda obs, t=None, view="full": only(obs, t)
 
-        def scn(obs, t=None, view="full"):
-            if view == "linear":
-                return linear(obs)
-            if view == "nonlinear":
-                return nonlinear(obs)
-            return nonlinear(obs) + linear(obs)
-
-        return scn
-    amp, freq, phase = body["amplitude"], body["frequency"], body["phase"]
-
-    def loco(obs, t=None, view="full"):
+    def two_streams(obs, t=None, view="full"):  # SCN's MLP or the Locomotor's CPG, plus K s + b
         if view == "linear":
             return linear(obs)
-        t = np.broadcast_to(np.asarray(t, np.float32), obs.shape[:-1])[..., None, None]
-        cpg = np.sum(amp * np.sin(freq * t + phase), axis=-1)
-        return cpg if view == "nonlinear" else cpg + linear(obs)
+        if view == "nonlinear":
+            return nonlinear(obs, t)
+        return nonlinear(obs, t) + linear(obs)
 
-    return loco
+    return two_streams
 
 
 class InferencePolicy:

@@ -23,6 +23,19 @@ VALUE_GAIN = 1.0
 
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {"tanh": jnp.tanh, "relu": nn.relu}
 
+# Keys of the params tree. The modules below name their params with them, and
+# ``scn.policies.layout`` is the one reader of the tree, so a rename happens in one place.
+BODY, TRUNK, LOG_STD = "body", "trunk", "log_std"  # PolicyNet's submodules and Gaussian log-std
+KERNEL, BIAS = "kernel", "bias"  # of every affine layer (Flax's Dense names them so too)
+OUT = "out"  # an MLP's output layer; its hidden layers are hidden_name(i)
+LINEAR, NONLINEAR = "linear", "nonlinear"  # the two streams of SCN (Locomotor: LINEAR only)
+AMPLITUDE, FREQUENCY, PHASE = "amplitude", "frequency", "phase"  # the Locomotor's CPG
+
+
+def hidden_name(i: int) -> str:
+    """The param name of an MLP's hidden layer ``i``."""
+    return f"hidden_{i}"
+
 
 def dense(features: int, gain: float, name: str, use_bias: bool = True) -> nn.Dense:
     """A Dense layer with Baselines' orthogonal init."""
@@ -38,7 +51,7 @@ def dense(features: int, gain: float, name: str, use_bias: bool = True) -> nn.De
 class MLP(nn.Module):
     """Fully connected net: ``hidden`` layers with ``activation``, then a linear output layer.
 
-    Param names: ``hidden_0 .. hidden_{k-1}``, ``out``.
+    Param names: ``hidden_0 .. hidden_{k-1}`` (``hidden_name``), ``out`` (``OUT``).
     """
 
     hidden: Sequence[int]
@@ -51,8 +64,8 @@ class MLP(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         act = ACTIVATIONS[self.activation]
         for i, width in enumerate(self.hidden):
-            x = act(dense(width, HIDDEN_GAIN, f"hidden_{i}")(x))
-        return dense(self.out_dim, self.out_gain, "out", use_bias=self.out_bias)(x)
+            x = act(dense(width, HIDDEN_GAIN, hidden_name(i))(x))
+        return dense(self.out_dim, self.out_gain, OUT, use_bias=self.out_bias)(x)
 
 
 class Linear(nn.Module):
@@ -64,8 +77,8 @@ class Linear(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         kernel_init = nn.initializers.orthogonal(self.gain)
-        kernel = self.param("kernel", kernel_init, (x.shape[-1], self.out_dim))
-        bias = self.param("bias", nn.initializers.zeros, (self.out_dim,))
+        kernel = self.param(KERNEL, kernel_init, (x.shape[-1], self.out_dim))
+        bias = self.param(BIAS, nn.initializers.zeros, (self.out_dim,))
         return x @ kernel + bias
 
 
@@ -83,6 +96,7 @@ class SCN(nn.Module):
     activation: str = "tanh"
 
     def setup(self) -> None:
+        # setup() names a submodule after its attribute: these are NONLINEAR and LINEAR
         self.nonlinear = MLP(self.hidden, self.out_dim, self.out_gain, out_bias=False,
                              activation=self.activation)
         self.linear = Linear(self.out_dim, self.out_gain)
@@ -116,10 +130,10 @@ class Locomotor(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, t: jax.Array, view: View = "full") -> jax.Array:
         shape = (self.out_dim, self.components)
-        amp = self.param("amplitude", nn.initializers.normal(self.out_gain), shape)
-        freq = self.param("frequency", _uniform(0.0, self.max_freq), shape)
-        phase = self.param("phase", _uniform(-np.pi, np.pi), shape)
-        linear = Linear(self.out_dim, self.out_gain, name="linear")
+        amp = self.param(AMPLITUDE, nn.initializers.normal(self.out_gain), shape)
+        freq = self.param(FREQUENCY, _uniform(0.0, self.max_freq), shape)
+        phase = self.param(PHASE, _uniform(-np.pi, np.pi), shape)
+        linear = Linear(self.out_dim, self.out_gain, name=LINEAR)
         if view == "linear":
             return linear(x)
         t = jnp.broadcast_to(jnp.asarray(t, x.dtype), x.shape[:-1])[..., None, None]
@@ -141,7 +155,8 @@ class NatureCNN(nn.Module):
 
     Input: uint8 frames ``[..., 84, 84, 4]`` (``channels_first=False``) or ``[..., 4, 84, 84]``;
     scaled by 1/255. Output: flattened features ``[..., 3136]`` after ReLU convs 32x8x8/4,
-    64x4x4/2, 64x3x3/1. The hidden fc of 512 is the MLP-512 head's hidden layer (DESIGN section 4).
+    64x4x4/2, 64x3x3/1. Baselines' hidden fc of 512 is the hidden layer of the ``cnn-mlp-512``
+    head, so that every policy head on the trunk is an ordinary spec.
     """
 
     channels_first: bool = True

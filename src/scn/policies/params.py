@@ -1,4 +1,4 @@
-"""Parameters: flat-vector view (ES), exact counts, and save / load of a trained policy.
+"""Parameters: exact counts, and save / load of a trained policy (ES's flat vector: layout.py).
 
 A policy file is one msgpack document (written atomically)::
 
@@ -10,7 +10,6 @@ A policy file is one msgpack document (written atomically)::
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,23 +17,18 @@ from typing import Any
 import jax
 import numpy as np
 from flax import serialization
-from jax.flatten_util import ravel_pytree
 
 import scn
 from scn.errors import ScnError
 from scn.fileio import atomic_write
 from scn.policies.inference import InferencePolicy
+from scn.policies.modules import LOG_STD
 from scn.policies.policy import ActionSpace, Params, Policy, make_policy
 from scn.policies.specs import parse_spec
 from scn.running_stats import RunningMeanStd
 
 FORMAT = "scn-policy"
 VERSION = 1
-
-
-def ravel(params: Params) -> tuple[jax.Array, Callable[[jax.Array], Params]]:
-    """Flat ``[n_params]`` vector of all params and the function that rebuilds the tree (ES)."""
-    return ravel_pytree(params)
 
 
 @dataclass(frozen=True)
@@ -53,7 +47,7 @@ def count_params(policy: Policy) -> ParamCount:
     """Count params from shapes alone (no arrays are allocated)."""
     shapes = jax.eval_shape(policy.init, jax.random.key(0))["params"]
     sizes = {k: sum(int(np.prod(x.shape)) for x in jax.tree.leaves(v)) for k, v in shapes.items()}
-    log_std = sizes.pop("log_std", 0)
+    log_std = sizes.pop(LOG_STD, 0)
     return ParamCount(sum(sizes.values()), log_std)
 
 

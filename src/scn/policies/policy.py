@@ -20,8 +20,11 @@ import numpy as np
 from scn.errors import ScnError
 from scn.policies.heads import Categorical, DiagGaussian
 from scn.policies.modules import (
+    BODY,
+    LOG_STD,
     MLP,
     SCN,
+    TRUNK,
     VALUE_GAIN,
     VIEWS,
     Linear,
@@ -91,19 +94,19 @@ class PolicyNet(nn.Module):
     def __call__(self, obs: jax.Array, t: jax.Array | None = None, view: View = "full"):
         spec, x = self.spec, obs
         if spec.cnn:
-            x = NatureCNN(self.channels_first, name="trunk")(x)
+            x = NatureCNN(self.channels_first, name=TRUNK)(x)
         # Baselines' Atari fc layer is ReLU; MuJoCo policies are tanh.
         act = "relu" if spec.cnn else "tanh"
         if spec.kind == "mlp":
-            out = MLP(spec.hidden, self.out_dim, activation=act, name="body")(x)
+            out = MLP(spec.hidden, self.out_dim, activation=act, name=BODY)(x)
         elif spec.kind == "linear":
-            out = Linear(self.out_dim, name="body")(x)
+            out = Linear(self.out_dim, name=BODY)(x)
         elif spec.kind == "scn":
-            out = SCN(spec.hidden, self.out_dim, activation=act, name="body")(x, view)
+            out = SCN(spec.hidden, self.out_dim, activation=act, name=BODY)(x, view)
         else:
-            out = Locomotor(spec.components, self.out_dim, name="body")(x, t, view)
+            out = Locomotor(spec.components, self.out_dim, name=BODY)(x, t, view)
         if self.gaussian:
-            self.param("log_std", nn.initializers.zeros, (self.out_dim,))
+            self.param(LOG_STD, nn.initializers.zeros, (self.out_dim,))
         return out
 
 
@@ -163,7 +166,7 @@ class Policy:
         return self.net.apply(params, obs, t, view)
 
     def log_std(self, params: Params) -> jax.Array:
-        return params["params"]["log_std"]
+        return params["params"][LOG_STD]
 
     def dist(self, params: Params, obs: jax.Array, t: jax.Array | None = None,
              view: View = "full") -> DiagGaussian | Categorical:
@@ -218,7 +221,10 @@ def make_policy(spec: str | PolicySpec, algo: Algo, obs_space: gym.Space | tuple
 
 
 class Critic(nn.Module):
-    """Value network, separate from the policy for every policy type (DESIGN section 4).
+    """Value network, separate from the policy for every policy type.
+
+    Sharing layers with the policy would make the policies' parameter counts, which the paper
+    compares, depend on the value function.
 
     Vectors: 2x64 tanh MLP. Images: Nature-CNN trunk + ReLU fc 512. Output gain 1.0. ``[B]``.
     """

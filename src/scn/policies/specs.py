@@ -7,7 +7,8 @@ Grammar::
     spec   := ["cnn-"] body
     body   := "linear" | "loco" ["-" C] | ("mlp" | "scn") "-" W ("x" W)*
 
-A bare width ``W`` takes the paper's default depth for the trainer family (DESIGN section 4):
+A bare width ``W`` takes the paper's default depth for the trainer family, so that a spec
+string names the network the paper trains:
 
 * PPO / ACKTR: two hidden layers for both SCN and MLP (``scn-16`` = 16x16, ``mlp-64`` = 64x64);
 * ES: one hidden layer for SCN (``scn-16`` = 16), two for MLP (``mlp-64`` = 64x64);
@@ -67,7 +68,7 @@ class PolicySpec:
 
 
 def default_depth(kind: Kind, algo: Algo, cnn: bool) -> int:
-    """Number of hidden layers a bare width ``kind-W`` gets (paper defaults, DESIGN section 4)."""
+    """Number of hidden layers a bare width ``kind-W`` gets (the paper's defaults)."""
     if cnn:
         return 1
     if algo == "es" and kind == "scn":

@@ -10,6 +10,9 @@ its episode seed (common random numbers).
 ``MemberRunner`` evaluates any subset of the members: one Gymnasium env per member, all stepped
 together, with one batched numpy policy call per step. A member's computation does not depend on
 which other members share its runner, so every backend returns the same numbers bit for bit.
+``member_thetas`` (the members' parameter vectors) and ``ObsNormalizer`` (the frozen observation
+normaliser) are shared with the XLA evaluator (``scn.trainers.jax_collector.JaxEvaluator``), so
+both play the same members on the same inputs.
 """
 
 from __future__ import annotations
@@ -18,13 +21,14 @@ import contextlib
 import multiprocessing as mp
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
-import jax
 import numpy as np
 
 from scn.envs import make_env
 from scn.errors import ScnError
-from scn.policies import make_policy, numpy_forward
+from scn.policies import FlatLayout, make_policy, numpy_forward
+from scn.running_stats import standardize, stddev
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,44 @@ class Task:
 def perturbation(seed: int, n: int) -> np.ndarray:
     """The standard-normal perturbation ``eps`` of a noise seed, ``[n]`` float32."""
     return np.random.default_rng(int(seed)).standard_normal(n, dtype=np.float32)
+
+
+def member_thetas(task: Task, members: np.ndarray) -> np.ndarray:
+    """The parameter vectors ``[M, n]`` float32 of ``members`` (``theta +- sigma eps``).
+
+    Each pair's perturbation is drawn once, and a member's vector is computed alone, so it does
+    not depend on which other members are asked for.
+    """
+    h = len(task.noise_seeds)
+    pairs = members % h
+    signs = np.where(members < h, 1.0, -1.0).astype(np.float32)
+    noise = {int(p): perturbation(task.noise_seeds[p], task.theta.size) for p in np.unique(pairs)}
+    return np.stack([task.theta + s * np.float32(task.sigma) * noise[int(p)]
+                     for p, s in zip(pairs, signs, strict=True)])
+
+
+class ObsNormalizer(NamedTuple):
+    """A generation's frozen observation normaliser, ``clip((obs - mean) / sqrt(var + 1e-8))``.
+
+    Frozen, because every member of a generation must see the same normalisation for their
+    returns to be comparable; the statistics are updated between generations. Works on numpy and
+    jax arrays (``scn.running_stats``); ``of`` takes the square root once, where it is built.
+    """
+
+    mean: Any
+    std: Any
+    clip: Any
+
+    @staticmethod
+    def of(mean, var, clip) -> ObsNormalizer:
+        return ObsNormalizer(mean, stddev(var), clip)
+
+    @staticmethod
+    def of_task(task: Task) -> ObsNormalizer:
+        return ObsNormalizer.of(task.obs_mean, task.obs_var, task.obs_clip)
+
+    def __call__(self, obs):
+        return standardize(obs, self.mean, self.std, self.clip)
 
 
 @dataclass
@@ -78,33 +120,20 @@ class MemberRunner:
         self.envs = [make_env(env_id)]
         self.policy = make_policy(policy_spec, "es", self.envs[0].observation_space,
                                   self.envs[0].action_space)
-        template = jax.eval_shape(self.policy.init, jax.random.key(0))
-        leaves, self._treedef = jax.tree.flatten(template)
-        self._shapes = [tuple(x.shape) for x in leaves]
-        self._sizes = [int(np.prod(s)) for s in self._shapes]
-        self.num_params = sum(self._sizes)
+        self._flat = FlatLayout(self.policy)
+        self.num_params = self._flat.size
         self.dt = float(getattr(self.envs[0].unwrapped, "dt", 1.0))
 
     def _stacked_params(self, thetas: np.ndarray):
-        """Flat ``[P, n]`` vectors -> a param tree with a leading ``P`` axis (views, no copy).
-
-        Leaf order and layout are those of ``jax.flatten_util.ravel_pytree`` (``scn.ravel``).
-        """
-        leaves, offset = [], 0
-        for shape, size in zip(self._shapes, self._sizes, strict=True):
-            leaves.append(thetas[:, offset:offset + size].reshape(len(thetas), *shape))
-            offset += size
-        return jax.tree.unflatten(self._treedef, leaves)
+        """Flat ``[P, n]`` vectors -> a params tree with a leading ``P`` axis (views, no copy)."""
+        return self._flat.stacked(thetas)
 
     def run(self, task: Task, members: np.ndarray) -> MemberResults:
-        h, n, P = len(task.noise_seeds), self.num_params, len(members)
+        h, P = len(task.noise_seeds), len(members)
         while len(self.envs) < P:
             self.envs.append(make_env(self.env_id))
         pairs = members % h
-        signs = np.where(members < h, 1.0, -1.0).astype(np.float32)
-        noise = {int(p): perturbation(task.noise_seeds[p], n) for p in np.unique(pairs)}
-        thetas = np.stack([task.theta + s * np.float32(task.sigma) * noise[int(p)]
-                           for p, s in zip(pairs, signs, strict=True)])
+        thetas = member_thetas(task, members)
         rows = np.arange(P)  # members in the batched policy call
         forward = numpy_forward(self.policy, self._stacked_params(thetas), stacked=True)
         obs = np.stack([self.envs[j].reset(seed=int(task.episode_seeds[p]))[0]
@@ -115,7 +144,7 @@ class MemberRunner:
         obs_sum, obs_sumsq = np.zeros((P, *obs_dim)), np.zeros((P, *obs_dim))
         returns, lengths = np.zeros(P), np.zeros(P, np.int64)
         active = np.ones(P, bool)
-        std = np.sqrt(task.obs_var + 1e-8)
+        normalize = ObsNormalizer.of_task(task)
         while active.any():
             live = np.flatnonzero(active)
             if len(live) <= len(rows) // 2:  # drop finished members from the batched call
@@ -125,7 +154,7 @@ class MemberRunner:
             count += record & active
             obs_sum += obs * (record & active)[:, None]
             obs_sumsq += obs * obs * (record & active)[:, None]
-            obs_n = np.clip((obs[rows] - task.obs_mean) / std, -task.obs_clip, task.obs_clip)
+            obs_n = normalize(obs[rows])
             out = forward(obs_n.astype(np.float32), (lengths[rows] * self.dt).astype(np.float32))
             actions = dict(zip(rows.tolist(), self.policy.postprocess(out, np), strict=True))
             for j in live:

@@ -1,16 +1,17 @@
 """Compiled per-step work of host rollouts (numba): policy forward + sampling, running statistics.
 
-A numpy call costs ~1 us, and the MuJoCo step between two calls leaves the caches cold, so the
-~35 small numpy calls per env step of a plain numpy host loop cost ~90 us next to a ~100 us
-simulator step (docs/benchmarks.md). Here the host's work between two env steps is one compiled
+Each numpy call has a fixed overhead, and the simulator step between two calls leaves the caches
+cold, so the ~35 small numpy calls per env step of a plain numpy host loop cost about as much as
+a MuJoCo step (docs/benchmarks.md). Here the host's work between two env steps is one compiled
 call, ``host_step``, on a ``Rollout``'s preallocated buffers: scale the step's reward (Baselines
 ``VecNormalize``: divide by the running std of the discounted return, clip), normalise the new
 observation with running statistics updated in place (``host_observe``), and sample the next
 action from the policy (``host_act``; ``PackedPolicy``: a vector policy's params in one buffer).
 Categorical heads take a second call (``host_act_categorical``).
 
-The pieces compute what ``numpy_forward`` and ``RunningMeanStd`` compute (tested to float
-rounding). CNN specs keep their jitted JAX forward; ``sample`` then draws from its output.
+The pieces compute what ``numpy_forward`` and ``scn.running_stats`` (the owner of the
+VecNormalize semantics: ``observe``, ``scale_reward``) compute, tested to float rounding. CNN
+specs keep their jitted JAX forward; ``sample`` then draws from its output.
 """
 
 from __future__ import annotations
@@ -22,14 +23,13 @@ import numba
 import numpy as np
 
 from scn.errors import ScnError
-from scn.policies import Policy
+from scn.policies import Policy, read_layers
 from scn.policies.policy import Params
-from scn.running_stats import RunningMeanStd
+from scn.running_stats import EPSILON, RunningMeanStd
 
 # -- policy ------------------------------------------------------------------------------------
 # layout header: [n_hidden, has_mlp, has_linear, cpg_components, obs_dim, out_dim], then widths
 _HEADER = 6
-EPSILON = 1e-8  # VecNormalize's epsilon under the square root
 
 
 class PackedPolicy:
@@ -39,34 +39,31 @@ class PackedPolicy:
     kernel ``[in, width]`` and bias, the MLP output kernel ``[width, out]`` and bias (zeros for
     SCN's bias-free nonlinear stream), the linear stream's ``K [obs, out]`` and ``b``, the CPG's
     amplitude, frequency and phase ``[out, components]``, and last the Gaussian std ``[out]``.
+    The params come from ``scn.policies.read_layers``, the one reader of the params tree.
     """
 
     def __init__(self, policy: Policy, params: Params):
-        spec = policy.spec
-        if spec.cnn:
+        if policy.spec.cnn:
             raise ScnError("CNN specs run a jitted JAX forward, not the packed host forward")
-        tree = params["params"]
-        body = tree["body"]
-        mlp = {"mlp": body, "scn": body.get("nonlinear")}.get(spec.kind)
-        linear = {"linear": body, "scn": body.get("linear"),
-                  "loco": body.get("linear")}.get(spec.kind)
+        layers = read_layers(policy, params)
         parts = []
-        hidden = spec.hidden if mlp is not None else ()
-        for i in range(len(hidden)):
-            parts += [mlp[f"hidden_{i}"]["kernel"], mlp[f"hidden_{i}"]["bias"]]
-        if mlp is not None:
-            w_out = np.asarray(mlp["out"]["kernel"])
-            parts += [w_out, mlp["out"].get("bias", np.zeros(w_out.shape[1]))]
-        if linear is not None:
-            parts += [linear["kernel"], linear["bias"]]
-        components = spec.components if spec.kind == "loco" else 0
-        if components:
-            parts += [body["amplitude"], body["frequency"], body["phase"]]
-        std = (np.exp(np.asarray(tree["log_std"])) if policy.head == "gaussian" else
+        if layers.mlp is not None:
+            for layer in layers.mlp[:-1]:
+                parts += [layer.kernel, layer.bias]
+            out = layers.mlp[-1]
+            parts += [out.kernel, np.zeros(out.kernel.shape[1]) if out.bias is None else out.bias]
+        if layers.linear is not None:
+            parts += [layers.linear.kernel, layers.linear.bias]
+        cpg = layers.cpg
+        if cpg is not None:
+            parts += [cpg.amplitude, cpg.frequency, cpg.phase]
+        std = (np.exp(layers.log_std) if policy.head == "gaussian" else
                np.ones(policy.action.dim))
         parts.append(std)
         self.flat = np.concatenate([np.asarray(p, np.float32).ravel() for p in parts])
-        self.layout = np.array([len(hidden), mlp is not None, linear is not None, components,
+        hidden = layers.hidden
+        self.layout = np.array([len(hidden), layers.mlp is not None, layers.linear is not None,
+                                0 if cpg is None else cpg.amplitude.shape[1],
                                 policy.obs_shape[0], policy.action.dim, *hidden], np.int64)
 
     def forward(self, obs: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -78,7 +75,7 @@ class PackedPolicy:
 
 # tanh as XLA:CPU and Eigen compute it in float32: an odd rational minimax approximation on
 # [-7.905, 7.905] (numerator degree 13, denominator 6; Eigen's generic_fast_tanh_float), identity
-# below 4e-4. Max abs error 4e-7 against libm; vectorises, where libm's tanhf costs ~20 ns a call.
+# below 4e-4. Max abs error 4e-7 against libm; vectorises, where libm's tanhf is a scalar call.
 _TANH_P = (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05, 5.12229709037114e-08,
            -8.60467152213735e-11, 2.00018790482477e-13, -2.76076847742355e-16)
 _TANH_Q = (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04, 1.19825839466702e-06)
@@ -168,6 +165,8 @@ def sample(out: np.ndarray, std: np.ndarray | None, noise: np.ndarray, actions: 
 # -- running statistics ------------------------------------------------------------------------
 class HostMeanStd:
     """``RunningMeanStd`` kept in place, for host loops that add a sample every env step.
+
+    In place, because a new immutable ``RunningMeanStd`` per step costs several numpy calls.
 
     The statistics live in one float64 buffer ``[mean (size), m2 (size), count]`` that the
     compiled calls update: Welford's update for one sample, Chan et al.'s merge for a batch (the
@@ -315,7 +314,10 @@ def host_act_categorical(t, obs, times, uniform, actions, flat, layout):
 def host_observe(t, raw_obs, reward, done, obs, rewards, dones, obs_stats, ret_stats, ret,
                  settings):
     """After env step ``t``: its scaled reward and done into row ``t`` of ``rewards`` / ``dones``,
-    the new raw observation added to the statistics and normalised into ``obs[t + 1]``."""
+    the new raw observation added to the statistics and normalised into ``obs[t + 1]``.
+
+    ``running_stats.scale_reward`` then ``running_stats.observe``, compiled and in place (the
+    tests hold the two to the same numbers)."""
     n = ret.shape[0]
     if settings[NORM_REWARD]:
         for k in range(n):

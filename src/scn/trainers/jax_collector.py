@@ -2,12 +2,14 @@
 
 PPO: ``JaxCollector.collect`` is one jitted ``lax.scan`` over ``num_steps`` batched env steps that
 samples actions, steps and auto-resets the envs, updates the observation and return statistics
-(Baselines' VecNormalize, as the host agent does) and returns the same ``rollout.Batch`` the host
-collector builds, plus the finished episodes. The whole carry (env states, keys, statistics) is
-checkpointed, so a resumed run continues bit for bit.
+(Baselines' VecNormalize as ``scn.running_stats`` defines it, as the host agent does) and returns
+the same ``rollout.Batch`` the host collector builds, plus the finished episodes. The whole carry
+(env states, keys, statistics) is checkpointed, so a resumed run continues bit for bit.
 
 ES: ``JaxEvaluator`` plays every member of a generation as one batch of envs, one episode each,
-with the members' policies applied through ``vmap`` over their parameter vectors.
+with the members' policies applied through ``vmap`` over their parameter vectors; the members'
+vectors and the frozen observation normaliser are those of the host evaluator
+(``scn.trainers.evaluators``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import numpy as np
 from flax import serialization
 
 from scn.envs import make_jax_env
-from scn.running_stats import RunningMeanStd
+from scn.policies import make_policy, ravel
+from scn.running_stats import RunningMeanStd, observe, scale_reward
+from scn.trainers.evaluators import MemberResults, ObsNormalizer, member_thetas
 from scn.trainers.rollout import Batch
 
 
@@ -62,11 +66,11 @@ class JaxCollector:
         low, high = np.float32(env.action_low), np.float32(env.action_high)
         clip_obs, clip_r = cfg.clip_obs, cfg.clip_reward
 
-        def observe(obs_rms, obs):
+        def observe_obs(obs_rms, obs):
             if not cfg.norm_obs:
                 return obs_rms, obs
-            obs_rms = obs_rms.update(obs)
-            return obs_rms, obs_rms.normalize(obs, clip_obs).astype(jnp.float32)
+            obs_rms, obs_n = observe(obs_rms, obs, clip_obs)
+            return obs_rms, obs_n.astype(jnp.float32)
 
         def step(pi_params, c: Carry, _):
             key, k_act, k_env = jax.random.split(c.key, 3)
@@ -77,11 +81,8 @@ class JaxCollector:
             ep_return, ep_length = c.ep_return + reward, c.ep_length + 1
             ret, ret_rms, scaled = c.ret, c.ret_rms, reward
             if cfg.norm_reward:
-                ret = ret * cfg.gamma + reward
-                ret_rms = ret_rms.update(ret)
-                scaled = jnp.clip(reward / jnp.sqrt(ret_rms.var + 1e-8), -clip_r, clip_r)
-                ret = ret * (1.0 - done)
-            obs_rms, obs_n = observe(c.obs_rms, obs)
+                ret_rms, ret, scaled = scale_reward(ret_rms, ret, reward, done, cfg.gamma, clip_r)
+            obs_rms, obs_n = observe_obs(c.obs_rms, obs)
             out = (c.obs_n, times, action, scaled, done.astype(jnp.float32), ep_return, ep_length)
             keep = 1 - done.astype(jnp.int32)
             c = Carry(env_state, obs_n, obs_rms, ret_rms, ret, ep_return * keep, ep_length * keep,
@@ -98,7 +99,7 @@ class JaxCollector:
         def init(seed):
             key_env, key = jax.random.split(jax.random.key(seed))
             env_state, obs = env.reset_batch(jax.random.split(key_env, n))
-            obs_rms, obs_n = observe(RunningMeanStd(jnp.zeros(env.obs_size), jnp.ones(
+            obs_rms, obs_n = observe_obs(RunningMeanStd(jnp.zeros(env.obs_size), jnp.ones(
                 env.obs_size), jnp.float32(1e-4)), obs)
             return Carry(env_state, obs_n, obs_rms, RunningMeanStd(jnp.float32(0.0), jnp.float32(
                 1.0), jnp.float32(1e-4)), jnp.zeros(n), jnp.zeros(n), jnp.zeros(n, jnp.int32), key)
@@ -142,7 +143,6 @@ class JaxEvaluator:
 
     def __init__(self, env_id: str, policy_spec: str):
         from scn.envs.jax_envs import spaces
-        from scn.policies import make_policy, ravel
 
         self.env = env = make_jax_env(env_id)
         self.policy = policy = make_policy(policy_spec, "es", *spaces(env))
@@ -161,7 +161,7 @@ class JaxEvaluator:
                 state, obs, alive, ret, length, cnt, s, sq = c
                 w = (alive & record).astype(jnp.float32)[:, None]
                 cnt, s, sq = cnt + w[:, 0], s + w * obs, sq + w * obs * obs
-                z = jnp.clip((obs - mean) / jnp.sqrt(var + 1e-8), -clip, clip)
+                z = ObsNormalizer.of(mean, var, clip)(obs)
                 times = (state.t * env.dt).astype(jnp.float32)
                 a = jax.vmap(act)(thetas, z.astype(jnp.float32), times)
                 state, obs, reward, done, _ = env.step_batch(state, a)
@@ -179,11 +179,8 @@ class JaxEvaluator:
         self._rollout = rollout
 
     def evaluate(self, task):
-        from scn.trainers.evaluators import MemberResults, perturbation
-
         h = len(task.noise_seeds)
-        noise = np.stack([perturbation(s, task.theta.size) for s in task.noise_seeds])
-        thetas = np.concatenate([task.theta + task.sigma * noise, task.theta - task.sigma * noise])
+        thetas = member_thetas(task, np.arange(2 * h))
         seeds = np.concatenate([task.episode_seeds, task.episode_seeds])
         keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
         ret, length, cnt, s, sq = jax.device_get(self._rollout(
