@@ -103,7 +103,8 @@ def test_existing_directory_is_refused(reference_run, scn_cli):
     before = {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()}
     res = scn_cli(*train_args(reference_run))
     assert res.returncode == 2
-    assert "already exists; resume it (scn train --resume)" in res.stderr and "Traceback" not in res.stderr
+    assert "already exists; resume it (scn train --resume)" in res.stderr
+    assert "Traceback" not in res.stderr
     assert {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()} == before
 
 

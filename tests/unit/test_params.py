@@ -26,7 +26,8 @@ def mlp_count(o, hidden, a, out_bias=True):
 
 
 def hand_count(spec, algo, o, a):
-    """Counts written out from the architecture definitions (DESIGN section 4)."""
+    """Counts written out from the architecture definitions (docs/architecture.md, README's
+    policy table)."""
     linear = o * a + a
     two = algo != "es"
     return {

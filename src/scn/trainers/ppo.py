@@ -232,7 +232,7 @@ class HostAgent:
     def set_params(self, policy_params) -> None:
         if self.policy.spec.cnn:  # a jitted JAX forward, then the sampling
             self._packed, self._pi = None, numpy_forward(self.policy, policy_params)
-            self._std = (np.exp(np.asarray(policy_params["params"]["log_std"], np.float32))
+            self._std = (np.exp(np.asarray(self.policy.log_std(policy_params), np.float32))
                          if self._gaussian else None)
         else:
             self._packed = PackedPolicy(self.policy, policy_params)
