@@ -133,7 +133,7 @@ def test_episodes_per_member_average_the_same_members(tmp_path, monkeypatch):
             played.append((task, res))
             return res
 
-    monkeypatch.setattr(es, "make_evaluator", lambda cfg, env_id, spec: Recording(env_id, spec))
+    monkeypatch.setattr(es, "make_evaluator", lambda run, cfg: Recording(run.env_id, run.policy))
     out = tmp_path / "two"
     summary = train(RUN, ESConfig(population=8, obs_norm_prob=0.5, episodes=2), str(out))
     assert len(played) == 2 * summary.extra["generations"]
@@ -153,7 +153,7 @@ def test_ray_address_that_does_not_answer(tmp_path):
     start = time.time()
     with pytest.raises(ScnError, match="does not answer"):
         train(RUN, ESConfig(population=8, evaluator="ray", ray_address="127.0.0.1:1"),
-                 str(tmp_path / "ray"))
+              str(tmp_path / "ray"))
     assert time.time() - start < 30
 
 
@@ -162,7 +162,7 @@ def test_es_cli_bad_input(tmp_path):
             "--total-timesteps", "1000", "--no-progress"]
     for extra, fragment in [(["--es.population", "5"], "even"),
                             (["--es.sigma", "0"], "sigma"),
-                            (["--backend", "envpool"], "drop --backend envpool")]:
+                            (["--backend", "envpool"], "supports the backends gymnasium, jax")]:
         out = tmp_path / "x"
         res = subprocess.run([*base, "--out", str(out), *extra], capture_output=True, text=True,
                              timeout=120)
