@@ -47,8 +47,6 @@ def env(tmp_path_factory):
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1"}
 
 
-
-
 def sweep_args(out, seeds=("1", "2"), extra=()):
     return ["sweep", "--envs", ENV, "--policies", "scn-16", "mlp-64", "--seeds", *seeds,
             "--out", str(out), "--workers", "2", *TINY_FLAGS, *extra]
@@ -156,6 +154,35 @@ def test_killed_sweep_reruns_without_redoing_finished_runs(killed_and_rerun):
     assert all(c["status"] == "finished" for c in manifest["cells"])
     logs = (out / ENV / "ppo" / "scn-16" / "seed-1.log").read_text()
     assert "scn train --env InvertedPendulum-v5" in logs
+
+
+def test_killing_the_sweep_alone_stops_its_training_runs(tmp_path, env):
+    """The training subprocesses die with the sweep (parent-death signal): nothing goes on
+    training unsupervised, and each run's lock is free for the next sweep at once."""
+    out = tmp_path / "runs"
+    args = ["sweep", "--envs", ENV, "--policies", "scn-16", "--seeds", "1", "--out", str(out),
+            "--workers", "1", "--ppo.num-steps", "64", "--ppo.num-minibatches", "2",
+            "--ppo.update-epochs", "1", "--budget", "1000000"]
+    proc = subprocess.Popen([sys.executable, "-m", "scn.cli", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    progress = out / cell("scn-16", 1).run_dir / "progress.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not progress.exists():
+        time.sleep(0.05)
+    assert progress.exists(), "the run never started"
+    os.kill(proc.pid, signal.SIGKILL)  # the sweep only, not its process group
+    proc.wait()
+    lock_path = progress.parent.with_name("seed-1.lock")
+    deadline = time.time() + 10
+    lock = None
+    while time.time() < deadline and lock is None:
+        lock = RunLock.acquire(lock_path)
+        time.sleep(0.05)
+    assert lock is not None, "the training process outlived its sweep"
+    lock.release()
+    rows = progress.read_text().count("\n")
+    time.sleep(0.5)
+    assert progress.read_text().count("\n") == rows  # nothing is training it any more
 
 
 def test_failed_run_is_reported_and_the_others_finish(killed_and_rerun, env, scn_cli):

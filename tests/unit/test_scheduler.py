@@ -309,3 +309,32 @@ def test_inline_executor_trains_a_trainer_registered_in_this_process(tmp_path):
     assert (again.skipped, again.resumed, again.done) == (1, 0, 0)
     assert again.failed == [(bad.run_dir, "scn: error: toy: iteration 0 fails")]
     assert not list(tmp_path.rglob("*.lock"))
+
+
+# -- leftovers of killed sweeps and runs ---------------------------------------------------------
+def test_stale_locks_and_temporary_files_are_cleaned(tmp_path):
+    root = tmp_path / "runs"
+    partial = toy(1)
+    run = root / partial.run_dir
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(partial.expected_config()))
+    (run / ".episodes.csv.abc123.tmp").write_text("half")
+    (run / "checkpoints" / ".latest.ckpt.x1.tmp").write_text("half")
+    stale = root / "Other-v0" / "toy" / "mlp-4" / "seed-9.lock"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("12345 gone-host\n")
+    held = RunLock.acquire(root / "Held-v0.lock")  # a live sweep's lock stays
+    run_sweep(Sweep("t", (partial,)), root, FakeExecutor(), echo=lambda _: None)
+    assert not stale.exists() and (root / "Held-v0.lock").exists()
+    assert not list(run.rglob("*.tmp"))
+    held.release()
+
+
+def test_runs_dir_inside_a_run_directory_is_refused(tmp_path):
+    run = tmp_path / "a-run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    executor = FakeExecutor()
+    with pytest.raises(ScnError, match="inside the run directory"):
+        run_sweep(Sweep("t", (toy(1),)), run / "sweep", executor, echo=lambda _: None)
+    assert not (run / "sweep").exists() and executor.closed

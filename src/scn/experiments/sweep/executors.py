@@ -2,8 +2,7 @@
 ``close``) and three executors.
 
 * ``LocalExecutor``: ``python -m scn.cli train ...`` subprocesses on this machine, so that a crash
-  takes down that run only; the child inherits the run's lock, which stays held if only the
-  driver dies.
+  takes down that run only; the child inherits the run's lock and dies with the sweep.
 * ``RayExecutor``: one Ray task per run, each starting the same subprocess on a Ray node (the runs
   directory must be on a file system every node sees).
 * ``InlineExecutor``: one run at a time in the driver process, so that trainers registered only in
@@ -70,9 +69,10 @@ def error_line(log: Path, returncode: int) -> str:
     return (tail[-1] if tail else "no output") + f" (exit status {returncode})"
 
 
-# Linux: start ``scn.cli`` in a process that dies with the one that started it (a Ray worker
-# killed by a cancelled task or an ended job takes its training process along). Set in the
-# child, then exec'd, rather than with ``preexec_fn``, which is unsafe in threaded workers.
+# Linux: start ``scn.cli`` in a process that dies with the one that started it (a killed sweep,
+# or a Ray worker killed by a cancelled task or an ended job, takes its training process along).
+# Set in the child, then exec'd, rather than with ``preexec_fn``, which is unsafe in threaded
+# workers.
 _DIE_WITH_PARENT = (
     "import ctypes, os, sys\n"
     "ctypes.CDLL(None).prctl(1, 9)  # PR_SET_PDEATHSIG = SIGKILL\n"
@@ -134,7 +134,11 @@ def _check_workers(workers: int | None) -> None:
 
 
 class LocalExecutor(Executor):
-    """``workers`` training subprocesses at a time on this machine (default: one per CPU)."""
+    """``workers`` training subprocesses at a time on this machine (default: one per CPU).
+
+    Each training process dies with the sweep (Linux: a parent-death signal), so killing the
+    sweep alone leaves no run training unsupervised; the next sweep resumes it.
+    """
 
     def __init__(self, workers: int | None = None):
         _check_workers(workers)
@@ -150,7 +154,7 @@ class LocalExecutor(Executor):
         log = open(job.log, "ab")  # noqa: SIM115 (closed in wait/close)
         _log_header(log, args)
         # the child inherits the run's lock, which stays held while it trains
-        proc = subprocess.Popen(train_command(args), stdout=log,
+        proc = subprocess.Popen(train_command(args, die_with_parent=True), stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 pass_fds=(job.lock.fd,))
         self._procs[proc] = (job, log)

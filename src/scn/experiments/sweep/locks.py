@@ -61,6 +61,20 @@ class RunLock:
     def held(self) -> bool:
         return self.fd >= 0
 
+    @classmethod
+    def remove_stale(cls, root: Path) -> int:
+        """Delete every ``*.lock`` under ``root`` that no live process holds; returns how many.
+
+        A killed sweep's lock files are harmless (the next sweep takes them over) but would stay
+        on disk for runs no later sweep touches."""
+        removed = 0
+        for path in root.rglob("*.lock"):
+            lock = cls.acquire(path)
+            if lock is not None:
+                lock.release()  # unlinks it
+                removed += 1
+        return removed
+
     def release(self) -> None:
         if self.fd < 0:
             return

@@ -21,7 +21,13 @@ from scn.experiments.sweep.grid import Cell, Sweep
 from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import write_manifest
 from scn.experiments.sweep.plan import plan_run
-from scn.rundir import read_summary
+from scn.rundir import is_run_dir, read_summary
+
+
+def remove_temporary_files(run_dir: Path) -> None:
+    """Delete the half-written ``.NAME.*.tmp`` files an atomic write leaves when it is killed."""
+    for path in (*run_dir.glob(".*.tmp"), *run_dir.glob("*/.*.tmp")):
+        path.unlink(missing_ok=True)
 
 
 def _echo(line: str) -> None:
@@ -108,6 +114,8 @@ class Scheduler:
             self.report(index, "busy", cell, f"(locked by {RunLock.holder(lock_path)}; left to it)")
             return None
         plan = plan_run(cell, path)
+        if plan.action == "resume":
+            remove_temporary_files(path)  # of a run killed mid-write: its lock is ours now
         if plan.action in ("skip", "refuse"):
             lock.release()
             if plan.action == "skip":
@@ -174,7 +182,13 @@ def run_sweep(sweep: Sweep, runs_dir: str | os.PathLike, executor: Executor,
     with each handled entry's status.
     """
     root = Path(runs_dir).absolute()
+    inside = next((p for p in (root, *root.parents) if is_run_dir(p)), None)
+    if inside is not None:
+        executor.close()
+        raise ScnError(f"{root} is inside the run directory {inside}: a sweep's runs directory "
+                       "holds run directories, choose one outside any run")
     root.mkdir(parents=True, exist_ok=True)
+    RunLock.remove_stale(root)
     write_manifest(sweep, root)
     scheduler = Scheduler(sweep, root, executor, echo)
     result = scheduler.run()
