@@ -5,7 +5,8 @@ DIR/
   config.json      everything needed to rerun it, plus package version and git commit
   progress.csv     one row per iteration
   episodes.csv     every finished training episode: timesteps, return, length
-  checkpoints/     latest.ckpt (every N iterations, atomic) and final.ckpt
+  checkpoints/     latest.ckpt (every N iterations), latest-1.ckpt and latest-2.ckpt (the two
+                   before it) and final.ckpt (the last one, once the run is done)
   policy.scn       the trained policy (scn.policies.load_policy), written at the end
   summary.json     written last: average episodic reward, final reward (last 100), wall, SPS
   events.*         TensorBoard (EventLog)
@@ -14,6 +15,17 @@ DIR/
 A directory that exists is never overwritten: ``resume=True`` continues it from its last checkpoint
 (CSV rows and TensorBoard events written after that checkpoint are dropped, so a resumed run's logs
 equal an uninterrupted run's), anything else is refused.
+
+A kill at any instant leaves nothing or a resumable directory. The directory is built under a
+temporary sibling (``.NAME.tmp-PID``, removed by the next start once PID is dead) and renamed into
+place with its config.json and checkpoints/. Every file is written atomically
+(``scn.fileio.atomic_write``); a checkpoint is a checksummed msgpack document
+(``scn.fileio.dump_checked``: ``{"format", "version", "timesteps", "logs", "state", "sha256"}``,
+``logs`` being the CSV sizes to cut back to). Before each one is written, latest.ckpt becomes
+latest-1.ckpt and latest-1.ckpt latest-2.ckpt (renames), so the newest of the files present is
+always the most recent. Resume takes the first intact one of latest, final, latest-1, latest-2:
+a corrupt one is reported on stderr and skipped; with none intact it refuses and changes nothing.
+Checkpoints without a checksum (written before checksums) are accepted unverified.
 
 Every module that reads runs does it through the readers at the end of this module
 (``read_config``, ``read_summary``, ``read_episodes``, ...), and every run path comes from
@@ -27,17 +39,20 @@ import io
 import json
 import math
 import os
+import shutil
 import subprocess
+import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from flax import serialization
 
 import scn
+from scn import fileio
 from scn.errors import ScnError
-from scn.fileio import atomic_write
+from scn.fileio import atomic_write, dump_checked, load_checked
 
 CONFIG = "config.json"
 PROGRESS = "progress.csv"
@@ -46,6 +61,9 @@ SUMMARY = "summary.json"
 POLICY = "policy.scn"
 CHECKPOINTS = "checkpoints"
 CKPT_FORMAT = "scn-checkpoint"
+CKPT_KEYS = ("format", "version", "timesteps", "logs", "state")
+KEEP = 3
+"""Checkpoints kept: latest.ckpt and the KEEP - 1 before it (latest-1.ckpt, ...)."""
 EPISODE_FIELDS = ("timesteps", "return", "length")
 # config keys that may differ between the original run and its resumption
 _VOLATILE = ("scn_version", "git_commit")
@@ -137,6 +155,7 @@ class RunDir:
         self.config = {**config, "scn_version": scn.__version__, "git_commit": git_commit()}
         self.ckpt_dir = self.path / CHECKPOINTS
         self.latest = self.ckpt_dir / "latest.ckpt"
+        self.older = [self.ckpt_dir / f"latest-{i}.ckpt" for i in range(1, KEEP)]
         if resume:
             self._check_resumable()
         else:
@@ -148,13 +167,23 @@ class RunDir:
 
     # -- creation and resumption -------------------------------------------------------------
     def _create(self) -> None:
+        exists = ScnError(f"run directory {self.path} already exists; resume it (scn train "
+                          "--resume) or choose another directory")
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise ScnError(f"run directory {self.path} already exists; resume it (scn train "
-                           "--resume) or choose another directory")
-        self.path.mkdir(parents=True, exist_ok=True)
-        self.ckpt_dir.mkdir()
-        atomic_write(self.path / CONFIG,
-                      json.dumps(self.config, indent=2, sort_keys=True).encode())
+            raise exists
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _remove_stale_builds(self.path)
+        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            (tmp / CHECKPOINTS).mkdir(parents=True)
+            atomic_write(tmp / CONFIG, json.dumps(self.config, indent=2, sort_keys=True).encode())
+            os.rename(tmp, self.path)  # POSIX: replaces an empty directory, refuses another
+        except OSError as e:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if self.path.is_dir() and any(self.path.iterdir()):  # created meanwhile
+                raise exists from e
+            raise
 
     def _check_resumable(self) -> None:
         cfg_path = self.path / CONFIG
@@ -177,6 +206,8 @@ class RunDir:
     def open_logs(self, checkpoint: dict | None) -> None:
         """Open CSVs and TensorBoard; on resume, cut them back to the checkpoint's state."""
         offsets = {} if checkpoint is None else checkpoint["logs"]
+        for tmp in [*self.path.glob(".*.tmp"), *self.ckpt_dir.glob(".*.tmp")]:
+            tmp.unlink()  # atomic_write's, left by a process killed while writing
         for name in (PROGRESS, EPISODES):
             path = self.path / name
             if path.exists():
@@ -184,7 +215,7 @@ class RunDir:
                     f.truncate(int(offsets.get(name, 0)))
             self._files[name] = open(path, "a", newline="")  # noqa: SIM115 (closed in close())
         if self._files[EPISODES].tell() == 0:
-            csv.writer(self._files[EPISODES]).writerow(EPISODE_FIELDS)
+            self._append(EPISODES, [EPISODE_FIELDS])
         else:
             with open(self.path / EPISODES, newline="") as f:
                 self.episode_returns = [float(r["return"]) for r in csv.DictReader(f)]
@@ -201,51 +232,73 @@ class RunDir:
         """
         if not rows:
             return
-        writer = csv.writer(self._files[EPISODES])
-        for step, ret, length in rows:
-            writer.writerow((step, repr(float(ret)), length))
-            self.episode_returns.append(float(ret))
+        self._append(EPISODES, [(step, repr(float(ret)), length) for step, ret, length in rows])
+        self.episode_returns.extend(float(ret) for _, ret, _ in rows)
         steps, returns, lengths = zip(*rows, strict=True)
         self.tb.scalars({"charts/episodic_return": np.mean(returns),
                          "charts/episodic_length": np.mean(lengths)}, max(steps))
 
     def log_progress(self, row: dict[str, Any], scalars: dict[str, float], step: int) -> None:
         """One ``progress.csv`` row, and namespaced TensorBoard scalars (``losses/...``)."""
-        f = self._files[PROGRESS]
+        header = []
         if self._progress_fields is None:
             self._progress_fields = list(row)
-            csv.writer(f).writerow(self._progress_fields)
-        csv.writer(f).writerow([row.get(k, "") for k in self._progress_fields])
+            header = [self._progress_fields]
+        self._append(PROGRESS, [*header, [row.get(k, "") for k in self._progress_fields]])
         self.tb.scalars(scalars, step)
         self.tb.flush()
         for fh in self._files.values():
             fh.flush()
 
+    def _append(self, name: str, rows: list) -> None:
+        """CSV ``rows`` onto ``name`` (buffered; ``log_progress`` and checkpoints flush)."""
+        buf = io.StringIO()
+        csv.writer(buf).writerows(rows)
+        text, fh = buf.getvalue(), self._files[name]
+        if fileio.FAULT is not None:
+            fileio.fault_point(name, lambda: (fh.write(text[:len(text) // 2]), fh.flush()))
+        fh.write(text)
+
     # -- checkpoints -------------------------------------------------------------------------
+    def checkpoint_files(self) -> list[Path]:
+        """Where resume looks, newest first: latest, final, latest-1, ..."""
+        return [self.latest, self.ckpt_dir / "final.ckpt", *self.older]
+
     def save_checkpoint(self, state: dict[str, Any], timesteps: int, final: bool = False) -> None:
-        """Write ``state`` (pytrees, arrays, numbers, strings) atomically to latest.ckpt."""
+        """Write ``state`` (pytrees, arrays, numbers, strings) atomically to latest.ckpt, after
+        shifting the previous ones down (latest -> latest-1 -> latest-2)."""
         for fh in self._files.values():
             fh.flush()
         doc = {"format": CKPT_FORMAT, "version": 1, "timesteps": int(timesteps),
                "logs": {name: fh.tell() for name, fh in self._files.items()}, "state": state}
-        data = serialization.msgpack_serialize(doc)
+        data = dump_checked(doc)
+        for newer, older in reversed(list(pairwise([self.latest, *self.older]))):
+            if newer.exists():
+                os.replace(newer, older)
         atomic_write(self.latest, data)
         if final:
             atomic_write(self.ckpt_dir / "final.ckpt", data)
 
     def load_checkpoint(self) -> dict[str, Any] | None:
-        """The latest checkpoint, or None when the run has none yet."""
-        if not self.latest.exists():
-            return None
-        try:
-            doc = serialization.msgpack_restore(self.latest.read_bytes())
-            if not isinstance(doc, dict) or doc.get("format") != CKPT_FORMAT:
-                raise ValueError("not an scn checkpoint")
-            doc["timesteps"], doc["logs"], doc["state"]
-        except Exception as e:
-            raise ScnError(f"cannot resume {self.path}: checkpoint {self.latest} is corrupt or "
-                           f"truncated ({type(e).__name__}: {e}); nothing was changed") from e
-        return doc
+        """The newest intact checkpoint, or None when the run has none yet.
+
+        A corrupt one is reported on stderr and skipped; a ScnError if none is intact.
+        """
+        bad = []
+        for path in (p for p in self.checkpoint_files() if p.exists()):
+            try:
+                doc = read_checkpoint(path)
+            except ScnError as e:
+                bad.append(str(e))
+                continue
+            for message in bad:
+                print(f"scn: warning: {message}; resuming {self.path} from {path.name} "
+                      f"(timesteps {doc['timesteps']}) instead", file=sys.stderr)
+            return doc
+        if bad:
+            raise ScnError(f"cannot resume {self.path}: no intact checkpoint ({'; '.join(bad)}); "
+                           "nothing was changed; delete it or train into another directory")
+        return None
 
     # -- end ---------------------------------------------------------------------------------
     def write_summary(self, summary: dict[str, Any]) -> dict[str, Any]:
@@ -263,7 +316,38 @@ class RunDir:
             self.tb = None
 
 
+def _remove_stale_builds(path: Path) -> None:
+    """Remove ``.NAME.tmp-PID`` siblings of ``path`` left by processes that are dead."""
+    for tmp in path.parent.glob(f".{path.name}.tmp-*"):
+        pid = tmp.name.rpartition("-")[2]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        pass
+    return True
+
+
 # -- paths and readers --------------------------------------------------------------------------
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """A checkpoint file's document; a ScnError naming it if it is corrupt or truncated."""
+    try:
+        doc, _ = load_checked(Path(path).read_bytes(), CKPT_KEYS)
+        if doc.get("format") != CKPT_FORMAT:
+            raise ValueError("not an scn checkpoint")
+        doc["timesteps"], doc["logs"], doc["state"]
+    except Exception as e:
+        raise ScnError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: "
+                       f"{e})") from e
+    return doc
+
+
 def env_dirname(env_id: str) -> str:
     """The directory name of an env id (``ALE/Pong-v5`` -> ``ALE_Pong-v5``)."""
     return env_id.replace("/", "_")

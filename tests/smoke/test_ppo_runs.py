@@ -58,8 +58,8 @@ def test_run_directory_contents(reference_run):
     assert {"config.json", "progress.csv", "episodes.csv", "checkpoints", "policy.scn",
             "summary.json"} <= names
     assert any(n.startswith("events.out.tfevents") for n in names)
-    assert {p.name for p in (reference_run / "checkpoints").iterdir()} == {"latest.ckpt",
-                                                                             "final.ckpt"}
+    assert {p.name for p in (reference_run / "checkpoints").iterdir()} == {
+        "latest.ckpt", "latest-1.ckpt", "latest-2.ckpt", "final.ckpt"}
     config = json.loads((reference_run / "config.json").read_text())
     assert config["env_id"] == "Hopper-v5" and config["ppo"]["num_steps"] == 256
     assert "scn_version" in config and "git_commit" in config
@@ -92,6 +92,8 @@ def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigk
     assert res.returncode == 0, res.stderr
     for a, b in zip(policy_arrays(out), policy_arrays(reference_run), strict=True):
         np.testing.assert_array_equal(a, b)
+    # the bytes too: the observation normaliser's statistics resume bit for bit
+    assert (out / "policy.scn").read_bytes() == (reference_run / "policy.scn").read_bytes()
     assert (out / "episodes.csv").read_bytes() == (reference_run / "episodes.csv").read_bytes()
     assert progress_rows(out) == progress_rows(reference_run)
     s_out = json.loads((out / "summary.json").read_text())
@@ -120,9 +122,19 @@ def test_resume_of_finished_run_changes_nothing(reference_run, scn_cli):
     assert (reference_run / "summary.json").read_bytes() == before
 
 
-def test_corrupt_checkpoint_on_resume(tmp_path, scn_cli):
-    out = tmp_path / "corrupt"
+def flip(path: Path, n: int = 40) -> None:
+    """Invert ``n`` bytes in the middle of a file (past any header)."""
+    data = bytearray(path.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + n] = bytes(b ^ 0xFF for b in data[mid:mid + n])
+    path.write_bytes(bytes(data))
+
+
+def test_corrupt_checkpoint_on_resume(tmp_path, scn_cli, capfd):
     spec = RunSpec("Pendulum-v1", "linear", 0, 1024, checkpoint_every=1)
+    train(spec, SMALL, str(tmp_path / "ref"))
+    out = tmp_path / "corrupt"
+
     # a partial run: stop it after two iterations by raising from the progress callback
     def stop(info):
         if info.timesteps >= 512:
@@ -130,17 +142,30 @@ def test_corrupt_checkpoint_on_resume(tmp_path, scn_cli):
 
     with pytest.raises(KeyboardInterrupt):
         train(spec, SMALL, str(out), progress=stop)
-    ckpt = out / "checkpoints" / "latest.ckpt"
-    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    ckpts = out / "checkpoints"
+    previous = (ckpts / "latest-1.ckpt").read_bytes()  # iteration 1
+    flip(ckpts / "latest.ckpt")
+    (ckpts / "latest-1.ckpt").write_bytes(previous[:100])
     snapshot = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    with pytest.raises(ScnError, match="corrupt or truncated"):
+    with pytest.raises(ScnError, match="no intact checkpoint") as err:
         train(spec, SMALL, str(out), resume=True)
+    assert "latest.ckpt is corrupt" in str(err.value) and "\n" not in str(err.value)
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == snapshot
     res = scn_cli("train", "--env", "Pendulum-v1", "--policy", "linear", "--seed", "0",
                   "--total-timesteps", "1024", "--out", str(out), "--checkpoint-every", "1",
                   "--ppo.num-steps", "256", "--ppo.num-minibatches", "4",
                   "--ppo.update-epochs", "2", "--resume", "--no-progress")
     assert res.returncode == 2 and "corrupt or truncated" in res.stderr
+
+    # with latest-1.ckpt intact again, resume warns about latest.ckpt and continues from it
+    (ckpts / "latest-1.ckpt").write_bytes(previous)
+    capfd.readouterr()
+    summary = train(spec, SMALL, str(out), resume=True)
+    (warning,) = capfd.readouterr().err.splitlines()
+    assert "latest.ckpt is corrupt" in warning and "from latest-1.ckpt" in warning
+    assert summary.timesteps == 1024
+    for name in ("episodes.csv", "policy.scn"):
+        assert (out / name).read_bytes() == (tmp_path / "ref" / name).read_bytes()
 
 
 class NanRewardEnv(gym.Env):

@@ -139,3 +139,27 @@ def test_bad_policy_files(tmp_path):
             load_policy(path)
     with pytest.raises(ScnError, match="does not exist"):
         load_policy(tmp_path / "missing.scn")
+
+
+def test_policy_file_checksum(tmp_path):
+    """A flipped byte is refused; files written before the checksum still load."""
+    from flax import serialization
+
+    policy = make_policy("scn-16", "ppo", (3,), ActionSpace.box(1))
+    params = policy.init(jax.random.key(0))
+    good = tmp_path / "good.scn"
+    save_policy(good, policy, params, RunningMeanStd.zeros((3,)))
+    data = bytearray(good.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    flipped = tmp_path / "flipped.scn"
+    flipped.write_bytes(bytes(data))
+    with pytest.raises(ScnError, match=r"flipped.scn is corrupt \(its sha256 does not match"):
+        load_policy(flipped)
+    doc = serialization.msgpack_restore(good.read_bytes())
+    del doc["sha256"]
+    old = tmp_path / "old.scn"
+    old.write_bytes(serialization.msgpack_serialize(doc))
+    for a, b in zip(jax.tree.leaves(read_policy_file(old)[1]), jax.tree.leaves(params),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert "sha256" not in read_policy_file(good)[3]

@@ -1,15 +1,21 @@
-"""The run directory's logs: CSVs and the TensorBoard event file, read back as TensorBoard would."""
+"""The run directory: its logs (CSVs, TensorBoard read back as TensorBoard would), checksummed
+and rotated checkpoints, and its creation under a temporary name."""
 
 from __future__ import annotations
 
 import csv
+import os
 import struct
+import subprocess
+import sys
 
+import numpy as np
 import pytest
+from flax import serialization
 from tensorboardX.proto import event_pb2
 
 from scn.errors import ScnError
-from scn.rundir import EventLog, RunDir
+from scn.rundir import EventLog, RunDir, read_checkpoint
 
 
 def read_events(path) -> list[event_pb2.Event]:
@@ -123,3 +129,91 @@ def test_run_spec_validates_on_construction(kwargs, fragment):
             **kwargs}
     with pytest.raises(ScnError, match=fragment):
         RunSpec(**args)
+
+
+# -- checkpoints and creation ------------------------------------------------------------------
+def flip(path, n=40):
+    data = bytearray(path.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + n] = bytes(b ^ 0xFF for b in data[mid:mid + n])
+    path.write_bytes(bytes(data))
+
+
+def checkpointed_run(path, saves=4, final=True):
+    run = RunDir(path, {"algo": "test"})
+    run.open_logs(None)
+    for i in range(1, saves + 1):
+        run.log_progress({"iteration": i}, {}, i)
+        state = {"iteration": i, "w": np.full(64, float(i))}
+        run.save_checkpoint(state, 10 * i, final and i == saves)
+    run.close()
+    return path / "checkpoints"
+
+
+def test_checkpoints_rotate_and_resume_takes_the_newest_intact_one(tmp_path, capsys):
+    ckpts = checkpointed_run(tmp_path / "run")
+    assert sorted(p.name for p in ckpts.iterdir()) == [
+        "final.ckpt", "latest-1.ckpt", "latest-2.ckpt", "latest.ckpt"]
+    assert [read_checkpoint(ckpts / n)["timesteps"]
+            for n in ("latest.ckpt", "latest-1.ckpt", "latest-2.ckpt")] == [40, 30, 20]
+    run = RunDir(tmp_path / "run", {"algo": "test"}, resume=True)
+    assert run.load_checkpoint()["timesteps"] == 40 and capsys.readouterr().err == ""
+    for name in ("latest.ckpt", "final.ckpt"):
+        flip(ckpts / name)
+        with pytest.raises(ScnError, match=f"{name} is corrupt or truncated.*sha256"):
+            read_checkpoint(ckpts / name)
+    doc = run.load_checkpoint()
+    assert doc["timesteps"] == 30 and doc["state"]["iteration"] == 3
+    warnings = capsys.readouterr().err.splitlines()
+    assert len(warnings) == 2 and all("from latest-1.ckpt (timesteps 30)" in w for w in warnings)
+    run.open_logs(doc)  # the CSV is cut back to that checkpoint
+    run.close()
+    assert len((tmp_path / "run" / "progress.csv").read_text().splitlines()) == 1 + 3
+
+
+def test_no_intact_checkpoint_is_refused_and_changes_nothing(tmp_path):
+    ckpts = checkpointed_run(tmp_path / "run", saves=2, final=False)
+    (ckpts / "latest.ckpt").write_bytes(b"\x00garbage")
+    flip(ckpts / "latest-1.ckpt")
+    before = {p: p.read_bytes() for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    with pytest.raises(ScnError, match="no intact checkpoint") as err:
+        RunDir(tmp_path / "run", {"algo": "test"}, resume=True).load_checkpoint()
+    message = str(err.value)
+    assert "\n" not in message and "latest.ckpt" in message and "latest-1.ckpt" in message
+    assert {p: p.read_bytes() for p in (tmp_path / "run").rglob("*") if p.is_file()} == before
+
+
+def test_checkpoint_without_checksum_loads_unverified(tmp_path):
+    """Checkpoints written before checksums: accepted; unknown entries without one: refused."""
+    ckpts = checkpointed_run(tmp_path / "run", saves=1)
+    doc = {"format": "scn-checkpoint", "version": 1, "timesteps": 7, "logs": {},
+           "state": {"iteration": 1, "w": np.arange(3.0)}}
+    (ckpts / "latest.ckpt").write_bytes(serialization.msgpack_serialize(doc))
+    assert read_checkpoint(ckpts / "latest.ckpt")["timesteps"] == 7
+    (ckpts / "latest.ckpt").write_bytes(serialization.msgpack_serialize({**doc, "sha2f6": "x"}))
+    with pytest.raises(ScnError, match="no checksum and unknown entries sha2f6"):
+        read_checkpoint(ckpts / "latest.ckpt")
+
+
+def test_run_directory_is_built_aside_and_renamed_into_place(tmp_path, monkeypatch):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".run.tmp-{dead.pid}"
+    (stale / "checkpoints").mkdir(parents=True)
+    alive = tmp_path / f".run.tmp-{os.getppid()}"  # another live process's build: kept
+    alive.mkdir()
+    (tmp_path / "run").mkdir()  # an empty directory at the target is replaced
+    RunDir(tmp_path / "run", {"algo": "test"}).close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [alive.name, "run"]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["checkpoints", "config.json"]
+    with pytest.raises(ScnError, match="already exists; resume it"):
+        RunDir(tmp_path / "run", {"algo": "test"})
+
+    # killed while writing config.json: the target does not exist (no half-made directory)
+    def killed(path, data):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("scn.rundir.atomic_write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        RunDir(tmp_path / "other", {"algo": "test"})
+    assert not (tmp_path / "other").exists()

@@ -4,7 +4,11 @@ A policy file is one msgpack document (written atomically)::
 
     {"format": "scn-policy", "version": 1, "scn_version": ..., "spec": "scn-16x16",
      "algo": "ppo", "obs_shape": [17], "action": {...}, "params": {...},
-     "obs_norm": {"mean", "var", "count"} | None, "obs_clip": 10.0, "metadata": {...}}
+     "obs_norm": {"mean", "var", "count"} | None, "obs_clip": 10.0, "metadata": {...},
+     "sha256": hex digest of the msgpack of the rest}
+
+A file whose checksum does not match is refused; files written before the checksum (no
+``sha256``) load unverified (``scn.fileio.load_checked``).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from flax import serialization
 
 import scn
 from scn.errors import ScnError
-from scn.fileio import atomic_write
+from scn.fileio import ChecksumError, atomic_write, dump_checked, load_checked
 from scn.policies.inference import InferencePolicy
 from scn.policies.modules import LOG_STD
 from scn.policies.policy import ActionSpace, Params, Policy, make_policy
@@ -29,6 +33,8 @@ from scn.running_stats import RunningMeanStd
 
 FORMAT = "scn-policy"
 VERSION = 1
+KEYS = ("format", "version", "scn_version", "spec", "algo", "obs_shape", "action", "params",
+        "obs_norm", "obs_clip", "metadata")
 
 
 @dataclass(frozen=True)
@@ -68,21 +74,21 @@ def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
         "obs_clip": float(obs_clip),
         "metadata": metadata or {},
     }
-    atomic_write(path, serialization.msgpack_serialize(doc))
+    atomic_write(path, dump_checked(doc))
 
 
 def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMeanStd | None, dict]:
     """Parse a policy file into ``(policy, params, obs_norm, doc)``.
 
     Raises:
-        ScnError: missing, truncated or foreign file.
+        ScnError: missing, truncated, corrupt (checksum) or foreign file.
     """
     path = Path(path)
     if not path.is_file():
         raise ScnError(f"policy file {path} does not exist")
     try:
-        doc = serialization.msgpack_restore(path.read_bytes())
-        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        doc, _ = load_checked(path.read_bytes(), KEYS)
+        if doc.get("format") != FORMAT:
             raise ValueError("not an scn policy file")
         if doc["version"] > VERSION:
             raise ValueError(f"written by a newer scn (file version {doc['version']})")
@@ -94,6 +100,9 @@ def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMe
             raise ValueError("parameter shapes do not match the spec")
     except ScnError:
         raise
+    except ChecksumError as e:
+        raise ScnError(f"policy file {path} is corrupt ({e}); train it again or restore a "
+                       "copy") from e
     except Exception as e:  # msgpack / key / shape errors all mean the same to the user
         raise ScnError(f"{path} is not a valid scn policy file ({type(e).__name__}: {e})") from e
     norm = None if doc["obs_norm"] is None else RunningMeanStd.from_dict(doc["obs_norm"])

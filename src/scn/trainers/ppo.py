@@ -286,12 +286,18 @@ class HostAgent:
             self.act(t + 1, r)
 
     def state_dict(self) -> dict:
-        return {"obs_rms": self.obs_rms.to_dict(), "ret_rms": self.ret_rms.to_dict(),
+        # the statistics' buffers [mean, m2, count] as they are: m2 rebuilt as var * count
+        # from a RunningMeanStd is not bit-equal, and the resumed run would drift
+        return {"obs_stats": self._obs_stats.buf.copy(), "ret_stats": self._ret_stats.buf.copy(),
                 "ret": self.ret, "rng": json.dumps(self.rng.bit_generator.state)}
 
     def load_state_dict(self, d: dict) -> None:
-        self._obs_stats = HostMeanStd(RunningMeanStd.from_dict(d["obs_rms"]))
-        self._ret_stats = HostMeanStd(RunningMeanStd.from_dict(d["ret_rms"]))
+        if "obs_stats" in d:
+            self._obs_stats.buf[:] = d["obs_stats"]
+            self._ret_stats.buf[:] = d["ret_stats"]
+        else:  # checkpoints written before: RunningMeanStd dicts
+            self._obs_stats = HostMeanStd(RunningMeanStd.from_dict(d["obs_rms"]))
+            self._ret_stats = HostMeanStd(RunningMeanStd.from_dict(d["ret_rms"]))
         self.ret = np.array(d["ret"], np.float64)
         self.rng.bit_generator.state = json.loads(d["rng"])
 
