@@ -170,7 +170,7 @@ def test_es_cli_bad_input(tmp_path):
         assert "Traceback" not in res.stderr and not out.exists()
 
 
-def test_checkpoint_of_the_trainer_before_the_contract_resumes(serial_run, tmp_path):
+def test_checkpoint_of_the_trainer_before_the_contract_resumes(serial_run, tmp_path, capsys):
     """ES checkpoints written before the shared lifecycle named the counter "generation"."""
     from flax import serialization
 
@@ -185,6 +185,9 @@ def test_checkpoint_of_the_trainer_before_the_contract_resumes(serial_run, tmp_p
     latest = out / "checkpoints" / "latest.ckpt"
     doc = serialization.msgpack_restore(latest.read_bytes())
     doc["state"]["generation"] = doc["state"].pop("iteration")
+    doc.pop("sha256")  # files of that time had no checksum
     latest.write_bytes(serialization.msgpack_serialize(doc))
+    capsys.readouterr()
     train(RUN, CFG, str(out), resume=True)
+    assert "warning" not in capsys.readouterr().err  # resumed from that file, no fallback
     assert_same_run(serial_run, out)

@@ -372,3 +372,14 @@ def test_learned_structure_summary_leaves_out_negative_references():
     text = section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0)])
     assert "SCN-L achieves 50% of Linear (mean over 1 env(s) with a positive reference" in text
     assert "| B |" in text  # the row itself stays in the table
+
+
+def test_run_directory_being_created_is_not_read(tmp_path):
+    """A run directory is built as ``.NAME.tmp-PID`` and renamed into place: not a run yet."""
+    root = tmp_path / "runs"
+    write_run(root, "EnvA-v0", "scn-16", 1, [1.0] * 10)
+    hidden = root / "EnvA-v0" / "ppo" / "mlp-64" / ".seed-1.tmp-99999"
+    hidden.mkdir(parents=True)
+    (hidden / "config.json").write_text("{}")
+    inv = load_inventory(root)
+    assert [r.policy for r in inv.runs] == ["scn-16"] and not inv.skipped

@@ -193,10 +193,12 @@ def _load_eval(path: Path, root: Path) -> Eval:
 
 
 def _walk(root: Path, prune: Sequence[Path]) -> Iterable[tuple[Path, list[str]]]:
-    """``(directory, file names)`` below ``root``, not entering ``prune`` or a run directory."""
+    """``(directory, file names)`` below ``root``, not entering ``prune``, a run directory or a
+    hidden directory (a run directory still being created is ``.NAME.tmp-PID``)."""
     for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
         d = Path(dirpath)
-        dirnames[:] = sorted(n for n in dirnames if (d / n).resolve() not in prune)
+        dirnames[:] = sorted(n for n in dirnames
+                             if not n.startswith(".") and (d / n).resolve() not in prune)
         yield d, filenames
         if rundir.CONFIG in filenames:
             dirnames[:] = []  # a run directory: nothing below it is another run
