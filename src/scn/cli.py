@@ -1,13 +1,21 @@
 """The ``scn`` command line: tyro subcommands over frozen dataclasses.
 
-Every user-facing error is a ``ScnError``: one line on stderr, exit code 2, no traceback.
+Every user-facing error is one line on stderr, ``scn: error: ...``, and exit code 2, with no
+traceback: a ``ScnError``, and also an ``OSError`` (a full disk, a read-only or missing path:
+the line names the file and what to do) or an undecodable file that reaches ``main``. Parse
+errors (an unknown flag, a value of the wrong type, an invalid choice) are tyro's own usage
+report, also with exit code 2. Ctrl-C exits with 130; a closed stdout (``scn --help | head -1``)
+ends the command quietly, as a SIGPIPE would. Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, make_dataclass
 from pathlib import Path
@@ -22,7 +30,9 @@ from scn.errors import ScnError
 class ParamsCmd:
     """Print a policy's exact parameter count; several --policy values print a comparison table.
 
-    Percentages compare network parameters (the Gaussian log-std vector is counted separately).
+    Percentages compare network parameters (the Gaussian log-std vector is counted separately)
+    with those of MLP-64 (the paper's baseline: SCN-16 as a % of MLP-64) when it is listed, else
+    with the first policy listed; the column header says which.
     """
 
     policy: tuple[str, ...]
@@ -43,6 +53,8 @@ class ParamsCmd:
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.policies import ActionSpace, count_params, make_policy
 
+        if not self.policy:
+            raise ScnError("give at least one policy spec: --policy scn-16 [mlp-64 ...]")
         if self.env is not None:
             if self.obs_dim is not None or self.act_dim is not None:
                 raise ScnError("give either --env or --obs-dim/--act-dim, not both")
@@ -57,30 +69,46 @@ class ParamsCmd:
                 ActionSpace.box(self.act_dim)
         else:
             raise ScnError("give --env ENV_ID, or both --obs-dim N and --act-dim N")
-        rows = []
+        rows, specs = [], []
         for text in self.policy:
             policy = make_policy(text, self.algo, obs_space, act_space)
             n = count_params(policy)
+            specs.append(policy.spec)
             rows.append({"policy": text, "spec": policy.spec.name, "head": policy.head,
                          "params": n.network, "log_std": n.log_std, "total": n.total})
+        base = baseline_row(specs, self.algo)
+        ref = rows[0 if base is None else base]
         for row in rows:
-            row["percent_of_first"] = round(100.0 * row["params"] / rows[0]["params"], 2)
+            row["percent"] = round(100.0 * row["params"] / ref["params"], 2)
+            row["percent_of"] = ref["policy"]
         if self.json:
             print(json.dumps(rows, indent=2))
             return
-        print_params_table(rows, self.algo)
+        print_params_table(rows, self.algo,
+                           ref["policy"] + (" (first listed)" if base is None else ""))
 
 
-def print_params_table(rows: list[dict], algo: str) -> None:
+def baseline_row(specs: Sequence[Any], algo: str) -> int | None:
+    """Index of the first MLP-64 of the trainer family (``mlp-64`` at its default depth, on a CNN
+    trunk or not), the baseline the paper compares SCN-16 with; None when none is listed."""
+    from scn.policies.specs import default_depth
+
+    for i, spec in enumerate(specs):
+        if spec.kind == "mlp" and spec.hidden == (64,) * default_depth("mlp", algo, spec.cnn):
+            return i
+    return None
+
+
+def print_params_table(rows: list[dict], algo: str, of: str) -> None:
     from rich.console import Console
     from rich.table import Table
 
     table = Table(title=f"parameters ({algo})")
-    for col in ("policy", "spec", "params", "log-std", "total", "% of first"):
+    for col in ("policy", "spec", "params", "log-std", "total", f"% of {of}"):
         table.add_column(col, justify="left" if col in ("policy", "spec") else "right")
     for r in rows:
         table.add_row(r["policy"], r["spec"], str(r["params"]), str(r["log_std"]),
-                      str(r["total"]), f"{r['percent_of_first']:.1f}")
+                      str(r["total"]), f"{r['percent']:.1f}")
     Console(width=100).print(table)
 
 
@@ -106,9 +134,12 @@ class DemoCmd:
 
         if self.seed < 0:
             raise ScnError("--seed must be non-negative")
+        if self.total_timesteps < 1:
+            raise ScnError(f"--total-timesteps must be positive, got {self.total_timesteps}")
         cfg = DemoConfig(self.env, total_timesteps=self.total_timesteps, seed=self.seed,
                          out=self.out)
-        with progress_bar(self.progress) as report:
+        with os_errors_in(f"the demo's runs directory {self.out}"), \
+                progress_bar(self.progress) as report:
             run_demo(cfg, report)
 
 
@@ -141,23 +172,99 @@ class TrainOptions:
     def out_dir(self) -> Path:
         if self.out is not None:
             return Path(self.out)
+        from scn.policies.specs import normalize_spec
         from scn.rundir import run_path
 
-        return Path("runs") / run_path(self.env, self.algo, self.policy, self.seed)
+        return Path("runs") / run_path(self.env, self.algo, normalize_spec(self.policy), self.seed)
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
+        from scn.policies.specs import normalize_spec
         from scn.trainers import RunSpec, get_trainer, train
 
         get_trainer(self.algo)
         refuse_other_trainers(given, (self.algo,), f"--algo {self.algo}")
-        spec = RunSpec(self.env, self.policy, self.seed, self.total_timesteps, self.backend,
-                       self.checkpoint_every)
+        spec = RunSpec(self.env, normalize_spec(self.policy), self.seed, self.total_timesteps,
+                       self.backend, self.checkpoint_every)
         out = self.out_dir()
-        with progress_bar(self.progress) as report:
-            s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+        existed = out.exists()
+        try:
+            with progress_bar(self.progress) as report:
+                s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise ScnError(train_os_error(e, out, existed)) from e
         print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
               f"{s.final_reward:.1f}, average episodic reward {s.average_episodic_reward:.1f}, "
               f"{s.steps_per_second:.0f} steps/s")
+
+
+def os_error_parts(e: OSError) -> tuple[str, str]:
+    """``(what happened, naming the file when the error does; what to do)`` for an OSError."""
+    where = " -> ".join(str(f) for f in (e.filename, e.filename2) if f is not None)
+    what = e.strerror or str(e) or type(e).__name__
+    what = f"{where}: {what}" if where else f"{what} ({errno.errorcode.get(e.errno, 'OSError')})"
+    if e.errno in (errno.ENOSPC, errno.EDQUOT):
+        advice = "free some disk space"
+    elif e.errno in (errno.EACCES, errno.EPERM):
+        advice = "choose a location you can write to (--out) or fix its permissions"
+    elif e.errno == errno.EROFS:
+        advice = "the file system is read-only: choose another location (--out)"
+    elif e.errno in (errno.ENOTDIR, errno.EEXIST):
+        advice = "a file is in the way where a directory must be: choose another path"
+    elif e.errno == errno.EISDIR:
+        advice = "that is a directory: give a file path"
+    elif e.errno == errno.ENOENT:
+        advice = "check the path"
+    elif e.errno in (errno.EMFILE, errno.ENFILE):
+        advice = "too many open files: raise the limit (ulimit -n) or run fewer workers"
+    else:
+        advice = "check the path, the free space and the permissions"
+    return what, advice
+
+
+def os_error_line(e: OSError) -> str:
+    what, advice = os_error_parts(e)
+    return f"{what}; {advice}, then rerun"
+
+
+@contextlib.contextmanager
+def os_errors_in(where: str):
+    """An OSError that names no file (a write on a full disk) gets ``where`` in front, so that its
+    one line says what was being written; one that names its file goes on to ``main`` as is."""
+    try:
+        yield
+    except BrokenPipeError:
+        raise
+    except OSError as e:
+        if e.filename is not None:
+            raise
+        raise ScnError(f"{where}: {os_error_line(e)}") from e
+
+
+def train_os_error(e: OSError, out: Path, existed: bool) -> str:
+    """The message for an OSError while training into ``out``: what the directory still holds."""
+    from scn.rundir import CONFIG
+
+    what, advice = os_error_parts(e)
+    if (out / CONFIG).is_file():
+        return (f"training into {out} stopped: {what}; {out} keeps everything up to its last "
+                f"checkpoint: {advice}, then continue it with the same command and --resume")
+    if out.exists() and not existed:
+        return (f"cannot create the run directory {out}: {what}; {advice}, remove the partly "
+                f"created {out} and rerun")
+    return f"cannot create the run directory {out}: {what}; {advice}, then rerun"
+
+
+def check_budgets(cells: Sequence[Any]) -> None:
+    """Refuse, before a sweep writes anything, a run whose budget is less than one batch of its
+    trainer (a config with a ``batch_size``, such as PPO's, runs whole batches)."""
+    for c in cells:
+        batch = getattr(c.config, "batch_size", None)
+        if isinstance(batch, int) and c.total_timesteps < batch:
+            raise ScnError(f"{c.run_dir}: the budget ({c.total_timesteps} env steps) is less "
+                           f"than one {c.algo} iteration ({batch} env steps): raise --budget or "
+                           f"lower --{c.algo}.num-steps")
 
 
 # -- the trainer registry in the command line --------------------------------------------------
@@ -219,12 +326,22 @@ def explicit_overrides(cmd: Any, given: Mapping[str, frozenset[str]]) -> dict[st
 
 
 class progress_bar:  # noqa: N801 (used as a context manager)
-    """A rich progress bar fed by the trainers' per-iteration callback."""
+    """Progress fed by the trainers' per-iteration callback: a rich bar when stderr is a
+    terminal; otherwise (a log file, a pipe) one line on stderr after the first iteration, then
+    at least every ``LOG_EVERY_S`` seconds or ``LOG_EVERY_FRACTION`` of the budget, and at the
+    end; nothing when disabled (``--no-progress``)."""
+
+    LOG_EVERY_S = 30.0
+    LOG_EVERY_FRACTION = 0.1
 
     def __init__(self, enabled: bool):
         self.enabled = enabled and sys.stderr.isatty()
+        self.log = enabled and not self.enabled
 
     def __enter__(self):
+        if self.log:
+            self.logged_at, self.logged_steps = -1.0, -1
+            return self.log_line
         if not self.enabled:
             return None
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -242,6 +359,22 @@ class progress_bar:  # noqa: N801 (used as a context manager)
         if self.task is None:
             self.task = self.bar.add_task("train", total=info.total, sps=0.0, ret=ret)
         self.bar.update(self.task, completed=info.timesteps, sps=info.sps, ret=ret)
+
+    def log_line(self, info) -> None:
+        """``info``: a ``scn.trainers.ProgressInfo``; one line when one is due."""
+        now = time.monotonic()
+        if info.timesteps < self.logged_steps:  # the next run of a demo
+            self.logged_steps = -1
+        due = (self.logged_steps < 0 or info.timesteps >= info.total
+               or now - self.logged_at >= self.LOG_EVERY_S
+               or info.timesteps - self.logged_steps >= self.LOG_EVERY_FRACTION * info.total)
+        if not due:
+            return
+        self.logged_at, self.logged_steps = now, info.timesteps
+        ret = "-" if info.recent_return is None else f"{info.recent_return:.1f}"
+        pct = 100.0 * info.timesteps / info.total if info.total else 100.0
+        print(f"scn: progress: {info.timesteps:,}/{info.total:,} steps ({pct:.0f}%), "
+              f"{info.sps:,.0f} steps/s, recent return {ret}", file=sys.stderr, flush=True)
 
     def __exit__(self, *exc):
         if self.enabled:
@@ -271,10 +404,18 @@ class EvalCmd:
     """Print JSON."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        import math
+
         from scn.evaluate import evaluate, load_run
 
         if self.seed < 0:
             raise ScnError("--seed must be non-negative")
+        if self.episodes < 1:
+            raise ScnError(f"--episodes must be at least 1, got {self.episodes}")
+        for flag, std in (("--action-noise", self.action_noise), ("--obs-noise", self.obs_noise)):
+            if not math.isfinite(std) or std < 0:
+                raise ScnError(f"{flag} is a noise std: it must be finite and non-negative, "
+                               f"got {std}")
         policy, config = load_run(self.run_dir)
         res = evaluate(policy, config["env_id"], self.episodes, self.action_noise, self.obs_noise,
                        self.module, self.seed)
@@ -344,7 +485,8 @@ def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address:
     ex = make_executor(executor, workers, ray_address)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)", flush=True)
-    return run_sweep(sweep, out, ex)
+    with os_errors_in(f"the runs directory {out}"):
+        return run_sweep(sweep, out, ex)
 
 
 @dataclass(frozen=True)
@@ -389,13 +531,16 @@ class SweepOptions:
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, check_grid_options, grid
         from scn.experiments.sweep import Sweep
+        from scn.policies.specs import normalize_spec
 
         seeds = _int_list(self.seeds, "--seeds") or ()
         envs, algos = _str_list(self.envs) or (), _str_list(self.algos) or ()
         check_grid_options(self.budget, seeds, envs, algos, self.name)
-        cells = grid(algos, envs, _str_list(self.policies) or (), seeds, self.budget,
+        policies = tuple(dict.fromkeys(normalize_spec(p) for p in _str_list(self.policies) or ()))
+        cells = grid(algos, envs, policies, seeds, self.budget,
                      explicit_overrides(self, given), self.checkpoint_every,
                      backend=self.backend)
+        check_budgets(cells)
         sweep = Sweep(self.name, cells, (), "custom grid (scn sweep)")
         if self.dry_run:
             print_plan(sweep, self.out, self.json)
@@ -468,6 +613,7 @@ class ExperimentRunOptions:
             sizes=_int_list(self.sizes, "--sizes"),
             overrides=explicit_overrides(self, given) or None,
             checkpoint_every=self.checkpoint_every)
+        check_budgets(sweep.cells)
         out = self.out or f"runs/{self.name}"
         if self.dry_run:
             print_plan(sweep, out, self.json)
@@ -549,7 +695,9 @@ class ReportCmd:
         from scn.experiments.report import write_report
 
         out = Path(self.out) if self.out is not None else Path(self.runs_dir) / "report"
-        print(f"report: {write_report(Path(self.runs_dir), out)}")
+        with os_errors_in(f"writing the report to {out}"):
+            path = write_report(Path(self.runs_dir), out, require_runs=True)
+        print(f"report: {path}")
 
 
 @dataclass(frozen=True)
@@ -576,6 +724,8 @@ class BenchEnvCmd:
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.bench import bench_env
 
+        if self.seed < 0:
+            raise ScnError("--seed must be non-negative")
         r = bench_env(self.env, self.num_envs, self.steps, self.backend, self.seed)
         out = {"env_id": r.env_id, "backend": r.backend, "num_envs": r.num_envs,
                "steps": r.steps, "seconds": r.seconds, "steps_per_second": r.steps_per_second}
@@ -606,6 +756,8 @@ class BenchPolicyCmd:
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.bench import bench_policy
 
+        if self.obs_dim < 1 or self.act_dim < 1:
+            raise ScnError("--obs-dim and --act-dim must be positive")
         r = bench_policy(self.policy, self.obs_dim, self.act_dim, self.batch, self.algo,
                          self.repeats)
         print(f"{r['policy']} batch {r['batch']}: numpy {r['numpy_us']:.1f} us/call, jitted JAX "
@@ -653,8 +805,9 @@ class RenderCmd:
             raise ScnError("give RUN_DIR, or --env ENV_ID --random (not both)")
         if self.seed < 0:
             raise ScnError("--seed must be non-negative")
-        info = render_episode(self.out, run_dir=self.run_dir, env_id=self.env, seed=self.seed,
-                              max_steps=self.max_steps)
+        with os_errors_in(f"writing {self.out}"):
+            info = render_episode(self.out, run_dir=self.run_dir, env_id=self.env,
+                                  seed=self.seed, max_steps=self.max_steps)
         print(f"{self.out}: {info['steps']} steps, return {info['return']:.1f} "
               f"({info['outcome']})")
 
@@ -681,13 +834,64 @@ def main(argv: list[str] | None = None) -> None:
         cmd = tyro.cli(commands(), args=argv, prog="scn",
                        description="Structured Control Nets: policies, trainers, experiments.")
         cmd.run(given_config_flags(argv))
+    except SystemExit:  # tyro: --help (0) or a parse error (2), its own report printed
+        _flush_stdout()
+        raise
+    except BrokenPipeError as e:
+        if not _stdout_closed():
+            _fail(os_error_line(e))
+        _quiet_exit()
     except ScnError as e:
-        print(f"scn: error: {e}", file=sys.stderr)
-        sys.exit(2)
+        _fail(str(e))
+    except OSError as e:  # not a ScnError where it happened: still one line
+        _fail(os_error_line(e))
+    except json.JSONDecodeError as e:
+        _fail(f"a file this command reads is not valid JSON ({e}); restore or remove it")
+    except UnicodeDecodeError as e:
+        _fail(f"a file this command reads is not text ({e}); restore or remove it")
     except KeyboardInterrupt:
+        _flush_stdout()
         print("scn: interrupted", file=sys.stderr)
         sys.exit(130)
+    _flush_stdout()
 
+
+def _fail(message: str) -> None:
+    """``scn: error: MESSAGE`` as one line on stderr, exit code 2."""
+    _flush_stdout()
+    print(f"scn: error: {' '.join(message.splitlines())}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _flush_stdout() -> None:
+    """Flush stdout now, while a closed pipe can still be told from a bug."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _quiet_exit()
+
+
+def _stdout_closed() -> bool:
+    """Whether the reader of stdout has gone (a broken pipe that is stdout's, not another's)."""
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll, or stdout is not a real file
+        return True
+
+
+def _quiet_exit() -> None:
+    """The reader of stdout has gone (``scn --help | head -1``): stop without a word, as a
+    SIGPIPE would (exit code 141), and keep Python from failing again on its final flush."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):
+        pass
+    sys.exit(128 + 13)
 
 if __name__ == "__main__":
     main()

@@ -39,6 +39,10 @@ def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_no
 def load_run(run_dir: str | Path) -> tuple[InferencePolicy, dict]:
     """The trained policy of a finished run directory and its config."""
     config = rundir.read_config(run_dir)
+    bad = [k for k in ("env_id", "policy") if not isinstance(config.get(k), str)]
+    if bad:
+        raise ScnError(f"{Path(run_dir) / rundir.CONFIG} is corrupt: it has no {' or '.join(bad)} "
+                       "(a run directory's config.json records both)")
     policy_path = Path(run_dir) / rundir.POLICY
     if not policy_path.is_file():
         raise ScnError(f"{run_dir} has no {rundir.POLICY} yet: the run has not finished "

@@ -21,8 +21,28 @@ def test_params_json_comparison(capsys):
           "--act-dim", "6", "--json"])
     rows = json.loads(capsys.readouterr().out)
     assert [r["params"] for r in rows] == [492, 5702]
-    assert [r["percent_of_first"] for r in rows] == [100.0, round(100 * 5702 / 492, 2)]
+    # relative to MLP-64, the paper's baseline, wherever it is listed
+    assert [r["percent"] for r in rows] == [round(100 * 492 / 5702, 2), 100.0]
+    assert {r["percent_of"] for r in rows} == {"mlp-64"}
     assert rows[0]["log_std"] == 0 and rows[0]["spec"] == "scn-16"
+
+
+@pytest.mark.parametrize(("policies", "algo", "of", "percent"), [
+    (["scn-16", "mlp-64"], "ppo", "mlp-64", [round(100 * 764 / 5702, 2), 100.0]),
+    (["mlp-64x64", "scn-16"], "ppo", "mlp-64x64", [100.0, round(100 * 764 / 5702, 2)]),
+    (["scn-16", "linear"], "ppo", "scn-16 (first listed)", [100.0, round(100 * 108 / 764, 2)]),
+    (["scn-16", "mlp-64x64x64"], "ppo", "scn-16 (first listed)", None),  # not the baseline
+    (["scn-16", "mlp-64"], "es", "mlp-64", [round(100 * 492 / 5702, 2), 100.0]),
+])
+def test_params_percent_of_mlp64_else_of_first(policies, algo, of, percent, capsys):
+    main(["params", "--policy", *policies, "--algo", algo, "--obs-dim", "17", "--act-dim", "6",
+          "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["percent_of"] for r in rows} == {of.removesuffix(" (first listed)")}
+    if percent is not None:
+        assert [r["percent"] for r in rows] == percent
+    main(["params", "--policy", *policies, "--algo", algo, "--obs-dim", "17", "--act-dim", "6"])
+    assert f"% of {of}" in capsys.readouterr().out  # the column header says which
 
 
 def test_params_ppo_shows_log_std_separately(capsys):
@@ -61,12 +81,21 @@ def test_params_discrete(capsys):
         (["--policy", "scn-16", "--obs-dim", "3", "--act-dim", "0"], "positive"),
     ],
 )
-def test_bad_input_one_line_exit_2(args, fragment, scn_cli):
-    res = scn_cli("params", *args)
-    assert res.returncode == 2, res.stderr
-    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("scn: error:")]
-    assert len(lines) == 1 and fragment in lines[0], res.stderr
-    assert "Traceback" not in res.stderr
+def test_bad_input_one_line_exit_2(args, fragment, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["params", *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("scn: error:") and fragment in lines[0], err
+
+
+def test_bad_input_from_the_console_script(scn_cli):
+    """The same through the real entry point: one line, no traceback."""
+    res = scn_cli("params", "--policy", "foo", "--obs-dim", "3", "--act-dim", "1")
+    assert res.returncode == 2 and res.stdout == ""
+    assert res.stderr.startswith("scn: error: unknown policy spec 'foo'")
+    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
 
 
 def test_unsupported_observation_space_exit_2(capsys):
@@ -109,3 +138,68 @@ def test_compilation_cache_location(tmp_path, env, expected):
     out = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True,
                          text=True, check=True).stdout.strip()
     assert out == expected.format(tmp=tmp_path)
+
+
+def _info(steps, total=1000, ret=None):
+    from scn.trainers import ProgressInfo
+
+    return ProgressInfo(steps, total, 123.0, ret)
+
+
+def test_progress_log_when_stderr_is_not_a_terminal(monkeypatch, capsys):
+    """Not a TTY (capsys): one line after the first iteration, then every 10% of the budget or
+    every 30 s, and at the end; --no-progress: nothing."""
+    from scn import cli
+
+    clock = [0.0]
+    monkeypatch.setattr(cli.time, "monotonic", lambda: clock[0])
+    with cli.progress_bar(True) as report:
+        for steps in range(50, 1001, 50):  # 20 iterations, one second each
+            clock[0] += 1.0
+            report(_info(steps, ret=-5.0 if steps > 100 else None))
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0] == "scn: progress: 50/1,000 steps (5%), 123 steps/s, recent return -"
+    assert [ln.split()[2] for ln in lines] == [f"{n:,}/1,000" for n in
+                                              (50, 150, 250, 350, 450, 550, 650, 750, 850,
+                                               950, 1000)]
+    assert lines[-1].endswith("recent return -5.0")
+
+    with cli.progress_bar(True) as report:  # a long iteration: every 30 s instead
+        for steps in (10, 11, 12, 13):
+            clock[0] += 20.0
+            report(_info(steps))
+    assert [ln.split()[2] for ln in capsys.readouterr().err.splitlines()] == \
+        ["10/1,000", "12/1,000"]
+
+    with cli.progress_bar(False) as report:
+        assert report is None
+    assert capsys.readouterr().err == ""
+
+
+def test_policy_spec_case_is_normalised(tmp_path, monkeypatch, capsys):
+    """SCN-16 is scn-16: in the default run directory, in config.json and in a sweep's plan."""
+    import scn.trainers.base as base
+    from scn.cli import train_cmd
+
+    assert str(train_cmd()(env="Pendulum-v1", policy=" SCN-16").out_dir()) == \
+        "runs/Pendulum-v1/ppo/scn-16/seed-1"
+
+    class Stop(BaseException):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(base, "_run", stop)  # the run directory is made; no training
+    monkeypatch.setenv("SCN_COMPILATION_CACHE", "0")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(Stop):
+        main(["train", "--env", "Pendulum-v1", "--policy", "SCN-16", "--total-timesteps", "256",
+              "--ppo.num-steps", "256", "--ppo.num-minibatches", "4", "--no-progress"])
+    config = json.loads((tmp_path / "runs/Pendulum-v1/ppo/scn-16/seed-1/config.json").read_text())
+    assert config["policy"] == "scn-16"
+
+    main(["sweep", "--envs", "Pendulum-v1", "--policies", "SCN-16", "scn-16", "MLP-64",
+          "--seeds", "1", "--dry-run", "--json"])
+    plan = json.loads(capsys.readouterr().out)
+    assert [r["policy"] for r in plan["runs"]] == ["scn-16", "mlp-64"]

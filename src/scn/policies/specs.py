@@ -16,6 +16,10 @@ string names the network the paper trains:
   ``cnn-scn-8``), as in the paper's Atari section.
 
 ``WxW...`` gives the widths explicitly and overrides the default depth.
+
+Case and surrounding whitespace do not matter: ``SCN-16`` is ``scn-16``. ``normalize_spec`` gives
+the spelling that configs and run directory names record (lower case, as the user wrote it
+otherwise: ``scn-16`` stays ``scn-16``, while ``PolicySpec.name`` spells out every width).
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ Algo = Literal["es", "ppo", "acktr"]
 Kind = Literal["mlp", "scn", "linear", "loco"]
 ALGOS: tuple[str, ...] = ("es", "ppo", "acktr")
 DEFAULT_LOCO_COMPONENTS = 16
+MAX_SIZE = 1_000_000
+"""Largest width or number of sinusoids a spec may name."""
 
 ACCEPTED = (
     "accepted: mlp-W, scn-W, explicit widths such as scn-32x32, linear, loco or loco-C, "
@@ -57,7 +63,9 @@ class PolicySpec:
 
     @property
     def name(self) -> str:
-        """Canonical, fully explicit spec string (``scn-16x16``), parseable back to this spec."""
+        """Canonical spec string (``scn-16x16``), parseable back to this spec in the same
+        trainer family; a single hidden layer is written as a bare width (``scn-16``), which is
+        explicit only where the family's default depth is one (ES's SCN, a CNN trunk)."""
         if self.kind == "linear":
             body = "linear"
         elif self.kind == "loco":
@@ -101,7 +109,11 @@ def parse_spec(text: str, algo: Algo) -> PolicySpec:
             f"malformed policy spec {text!r}: sizes must be positive integers joined by 'x'; "
             f"{ACCEPTED}"
         )
-    sizes = tuple(int(w) for w in arg.split("x"))
+    parts = arg.split("x")
+    if any(len(w) > len(str(MAX_SIZE)) or int(w) > MAX_SIZE for w in parts):
+        raise ScnError(f"malformed policy spec {text!r}: sizes must be at most {MAX_SIZE}; "
+                       f"{ACCEPTED}")
+    sizes = tuple(int(w) for w in parts)
     if kind == "loco":
         if len(sizes) != 1:
             raise ScnError(f"malformed policy spec {text!r}: loco takes one size, the number of "
@@ -110,3 +122,14 @@ def parse_spec(text: str, algo: Algo) -> PolicySpec:
     if len(sizes) == 1:
         sizes = sizes * default_depth(kind, algo, cnn)
     return PolicySpec(kind, hidden=sizes, cnn=cnn)
+
+
+def normalize_spec(text: str) -> str:
+    """The spelling of a spec string that configs and run directory names record: stripped and
+    lower case (``" SCN-16"`` -> ``"scn-16"``); widths are not spelled out.
+
+    Raises:
+        ScnError: for a malformed spec, as ``parse_spec``.
+    """
+    parse_spec(text, "ppo")  # the grammar is the same for every family
+    return text.strip().lower()

@@ -392,6 +392,10 @@ class PPOLearner:
     """PPO's side of the trainer contract: collect a batch, run the jitted update, log."""
 
     def __init__(self, run: RunSpec, cfg: PPOConfig):
+        if run.total_timesteps < cfg.batch_size:  # the budget is run in whole iterations
+            raise ScnError(f"total_timesteps ({run.total_timesteps}) is less than one PPO "
+                           f"iteration (PPOConfig.num_envs x num_steps = {cfg.batch_size} env "
+                           "steps): raise total_timesteps or lower num_steps")
         self.run, self.cfg = run, cfg
         self.collector, self.policy = make_collector(run, cfg)
         critic = make_critic(self.policy.obs_shape)

@@ -9,6 +9,7 @@ for whole episodes (the ES probe, ``scn eval``, the sweeps' test-time evaluation
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
@@ -84,10 +85,15 @@ def play_episodes(policy: InferencePolicy, env: gym.Env, episodes: int = 10,
     action space; noise of std ``obs_noise`` to each raw observation, before the policy's own
     normalisation (a noisy sensor). Both are drawn from one generator seeded with ``seed``.
     """
-    if episodes < 1:
-        raise ScnError(f"episodes must be at least 1, got {episodes}")
-    if not (action_noise >= 0 and obs_noise >= 0):
-        raise ScnError("noise std must be non-negative")
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ScnError(f"episodes must be an integer of at least 1, got {episodes!r}")
+    for name, std in (("action_noise", action_noise), ("obs_noise", obs_noise)):
+        if isinstance(std, bool) or not isinstance(std, int | float | np.floating) \
+                or not math.isfinite(std) or std < 0:
+            raise ScnError(f"{name} is a noise std: it must be finite and non-negative, "
+                           f"got {std!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ScnError(f"seed must be a non-negative integer, got {seed!r}")
     policy.policy.check_view(view)
     rng = np.random.default_rng(seed)
     dt = float(getattr(env.unwrapped, "dt", 1.0))

@@ -151,8 +151,21 @@ def _clear(out_dir: Path) -> None:
             old.unlink()
 
 
+def _nothing_to_report(inv: Inventory, runs_dir: Path) -> str:
+    """Why a runs directory without one run or evaluation gets no report."""
+    found = []
+    if inv.skipped:
+        path, why = inv.skipped[0]
+        found.append(f"{len(inv.skipped)} unreadable, e.g. {path}: {why}")
+    if inv.missing:
+        found.append(f"its sweep.json lists {len(inv.missing)} runs, none started")
+    return (f"{runs_dir} holds no run directory (a folder with config.json) and no evaluation"
+            + (f" ({'; '.join(found)})" if found else "")
+            + ": give the runs directory of a sweep or an experiment set (e.g. runs/scn-vs-mlp)")
+
+
 def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
-                 seed: int = metrics.BOOTSTRAP_SEED) -> Path:
+                 seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False) -> Path:
     """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
 
     Args:
@@ -161,14 +174,18 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
             not read as runs). Earlier report files of the same names there are replaced.
         reps: bootstrap replications of the aggregate intervals.
         seed: bootstrap seed.
+        require_runs: refuse a runs directory with no run and no evaluation in it (writing
+            nothing) instead of reporting zero runs.
 
     Raises:
-        ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, or matplotlib /
-            rliable are not installed.
+        ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, matplotlib /
+            rliable are not installed, or (``require_runs``) there is nothing to report.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     _prepare(runs_dir, out_dir)
     inv = load_inventory(runs_dir, out_dir)
+    if require_runs and not inv.runs and not inv.evals:
+        raise ScnError(_nothing_to_report(inv, runs_dir))
     _clear(out_dir)
     keys = {r.key for r in inv.runs} | set(inv.expected or ())
     params = param_counts(inv.runs, keys, runs_dir) if keys else {}

@@ -1,0 +1,213 @@
+"""Property-based tests (hypothesis) of what validates user input.
+
+* The policy spec parser: every valid spec round-trips through its canonical name, however it
+  was spelled (case, surrounding blanks, a bare width); any string either parses or raises
+  ``ScnError``, never another exception.
+* The config validators (``PPOConfig``, ``ESConfig``, ``RunSpec``): any values of the fields'
+  types either build a config whose fields satisfy the ranges checked in ``__post_init__``
+  (restated here, in ``*_RANGES``) or raise a one-line ``ScnError`` naming a field, never another
+  exception.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scn.errors import ScnError
+from scn.policies import PolicySpec, parse_spec
+from scn.policies.specs import ALGOS, MAX_SIZE, default_depth, normalize_spec
+from scn.trainers import RunSpec
+from scn.trainers.base import BACKENDS
+from scn.trainers.es import ESConfig
+from scn.trainers.ppo import PPOConfig
+
+FAST = settings(max_examples=150, deadline=None, database=None)
+
+algos = st.sampled_from(ALGOS)
+widths = st.one_of(st.integers(1, 64), st.integers(1, MAX_SIZE))
+
+
+# -- the spec parser -----------------------------------------------------------------------------
+@st.composite
+def spec_texts(draw) -> str:
+    """A spec string of the grammar in ``scn.policies.specs``, in its lower-case spelling."""
+    body = draw(st.sampled_from(["mlp", "scn", "linear", "loco"]))
+    if body in ("mlp", "scn"):
+        body += "-" + "x".join(map(str, draw(st.lists(widths, min_size=1, max_size=4))))
+    elif body == "loco" and draw(st.booleans()):
+        body += f"-{draw(widths)}"
+    return ("cnn-" if draw(st.booleans()) else "") + body
+
+
+def respell(text: str, draw) -> str:
+    """``text`` with random case and surrounding blanks."""
+    cased = "".join(c.upper() if draw(st.booleans()) else c for c in text)
+    return draw(st.sampled_from(["", " ", "\t"])) + cased + draw(st.sampled_from(["", " ", "\n"]))
+
+
+@FAST
+@given(data=st.data(), text=spec_texts(), algo=algos)
+def test_valid_spec_round_trips_through_its_canonical_name(data, text, algo):
+    spec = parse_spec(text, algo)
+    assert parse_spec(spec.name, algo) == spec
+    spelled = respell(text, data.draw)
+    assert parse_spec(spelled, algo) == spec
+    assert normalize_spec(spelled) == text
+    assert all(1 <= w <= MAX_SIZE for w in spec.hidden)
+
+
+@FAST
+@given(data=st.data(), kind=st.sampled_from(["mlp", "scn"]), width=widths, cnn=st.booleans(),
+       algo=algos)
+def test_bare_width_takes_the_default_depth(data, kind, width, cnn, algo):
+    text = ("cnn-" if cnn else "") + f"{kind}-{width}"
+    spec = parse_spec(respell(text, data.draw), algo)
+    assert spec == PolicySpec(kind, (width,) * default_depth(kind, algo, cnn), cnn=cnn)
+
+
+SPEC_CHARS = "scnmlpinearox-0123456789 SCNMLPX_."
+
+
+@FAST
+@given(text=st.one_of(st.text(max_size=30), st.text(alphabet=SPEC_CHARS, max_size=20)),
+       algo=algos)
+def test_any_string_parses_or_raises_scn_error(text, algo):
+    try:
+        spec = parse_spec(text, algo)
+    except ScnError as e:
+        assert "\n" not in str(e) and "accepted" in str(e)
+        return
+    assert all(1 <= w <= MAX_SIZE for w in spec.hidden)
+    assert (spec.kind == "loco") == (spec.components > 0) and spec.components <= MAX_SIZE
+    assert parse_spec(spec.name, algo) == spec
+    assert normalize_spec(text) == text.strip().lower()
+
+
+@FAST
+@given(text=st.text(alphabet="0123456789x", min_size=1, max_size=40), kind=st.sampled_from(
+    ["mlp", "scn", "loco"]))
+def test_sizes_of_any_length_parse_or_raise_scn_error(text, kind):
+    try:
+        spec = parse_spec(f"{kind}-{text}", "ppo")
+    except ScnError:
+        return
+    assert all(1 <= w <= MAX_SIZE for w in (*spec.hidden, spec.components) if w)
+
+
+def test_sizes_over_the_maximum_are_refused():
+    with pytest.raises(ScnError, match="at most"):
+        parse_spec(f"scn-{MAX_SIZE + 1}", "ppo")
+    with pytest.raises(ScnError, match="at most"):
+        parse_spec("mlp-" + "9" * 5000, "ppo")  # past Python's int-from-str digit limit
+    assert parse_spec(f"scn-{MAX_SIZE}", "es").hidden == (MAX_SIZE,)
+
+
+# -- the config validators ---------------------------------------------------------------------
+def _at_least_one(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
+def _finite(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _positive(v) -> bool:
+    return _finite(v) and v > 0
+
+
+def _non_negative(v) -> bool:
+    return _finite(v) and v >= 0
+
+
+def _unit(v) -> bool:
+    return _finite(v) and 0 <= v <= 1
+
+
+PPO_RANGES = {
+    **dict.fromkeys(("num_envs", "num_steps", "num_minibatches", "update_epochs"), _at_least_one),
+    **dict.fromkeys(("learning_rate", "clip_coef", "max_grad_norm", "adam_eps", "clip_obs",
+                     "clip_reward"), _positive),
+    **dict.fromkeys(("ent_coef", "vf_coef"), _non_negative),
+    **dict.fromkeys(("gamma", "gae_lambda"), _unit),
+}
+ES_RANGES = {
+    "population": lambda v: _at_least_one(v) and v % 2 == 0,
+    **dict.fromkeys(("episodes", "num_workers"), _at_least_one),
+    **dict.fromkeys(("sigma", "learning_rate", "obs_clip"), _positive),
+    "l2_coef": _non_negative,
+    "obs_norm_prob": _unit,
+    "evaluator": lambda v: v in ("serial", "process", "ray"),
+}
+RUN_RANGES = {
+    "total_timesteps": lambda v: v >= 1,
+    "seed": lambda v: v >= 0,
+    "checkpoint_every": lambda v: v >= 1,
+    "backend": lambda v: v in BACKENDS,
+}
+
+
+def _values(tp) -> st.SearchStrategy:
+    """Values of the annotated type ``tp``, edge cases included."""
+    if tp is bool:
+        return st.booleans()
+    if tp is int:
+        return st.one_of(st.integers(-3, 70), st.integers())
+    if tp is float:
+        return st.one_of(st.floats(-2, 2), st.floats(), st.integers(-3, 3))
+    if tp is str:
+        return st.text(max_size=20)
+    if typing.get_origin(tp) is typing.Literal:
+        return st.one_of(st.sampled_from(typing.get_args(tp)), st.text(max_size=10))
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return st.one_of(*(st.none() if a is type(None) else _values(a)
+                           for a in typing.get_args(tp)))
+    raise AssertionError(f"no strategy for {tp!r}")
+
+
+def _kwargs(cls: type, required: tuple[str, ...] = ()) -> st.SearchStrategy:
+    """Keyword arguments of ``cls``: the required fields always, any of the others."""
+    hints = typing.get_type_hints(cls)
+    fields = [f.name for f in dataclasses.fields(cls)]
+    return st.fixed_dictionaries({n: _values(hints[n]) for n in required},
+                                 optional={n: _values(hints[n]) for n in fields
+                                           if n not in required})
+
+
+def _check(cls: type, kwargs: dict, ranges: dict, prefix: str) -> None:
+    try:
+        cfg = cls(**kwargs)
+    except ScnError as e:
+        msg = str(e)
+        assert "\n" not in msg
+        assert any(f"{prefix}{name}" in msg for name in ranges), msg  # names the field
+        return
+    bad = {n: getattr(cfg, n) for n, ok in ranges.items() if not ok(getattr(cfg, n))}
+    assert not bad, f"{cls.__name__} accepted {bad}"
+    return cfg
+
+
+@FAST
+@given(kwargs=_kwargs(PPOConfig))
+def test_ppo_config_is_valid_or_refused(kwargs):
+    cfg = _check(PPOConfig, kwargs, PPO_RANGES, "PPOConfig.")
+    if cfg is not None:
+        assert cfg.batch_size % cfg.num_minibatches == 0
+
+
+@FAST
+@given(kwargs=_kwargs(ESConfig))
+def test_es_config_is_valid_or_refused(kwargs):
+    _check(ESConfig, kwargs, ES_RANGES, "ESConfig.")
+
+
+@FAST
+@given(kwargs=_kwargs(RunSpec, required=("env_id", "policy", "seed", "total_timesteps")))
+def test_run_spec_is_valid_or_refused(kwargs):
+    _check(RunSpec, kwargs, RUN_RANGES, "")
