@@ -252,7 +252,10 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
         rundir = RunDir(out, config_doc(trainer, run, cfg), resume=resume)
         try:
             if rundir.finished:
-                return Summary.from_json(read_summary(rundir.path))
+                try:
+                    return Summary.from_json(read_summary(rundir.path))
+                except ScnError as e:
+                    raise ScnError(f"{rundir.path}: {e}") from e
             checkpoint = rundir.load_checkpoint() if resume else None
             return _run(trainer, run, learner, rundir, checkpoint, progress)
         finally:

@@ -258,6 +258,8 @@ class Sweep:
     description: str = ""
 
     def __post_init__(self):
+        if not self.name.strip() or "/" in self.name:
+            raise ScnError(f"a sweep needs a name without '/', got {self.name!r}")
         object.__setattr__(self, "cells", _dedupe(self.cells, lambda c: c.run_dir, "run"))
         object.__setattr__(self, "evaluations",
                            _dedupe(self.evaluations, lambda e: e.output, "evaluation"))

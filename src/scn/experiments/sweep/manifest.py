@@ -27,7 +27,7 @@ def load_manifest(runs_dir: str | os.PathLike) -> Sweep:
         doc = json.loads(path.read_text())
     except FileNotFoundError as e:
         raise ScnError(f"{runs_dir} has no {MANIFEST}: not a sweep's runs directory") from e
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ScnError(f"{path} is corrupt ({e}); nothing was changed") from e
     try:
         return Sweep.from_json(doc)
