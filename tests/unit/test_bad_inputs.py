@@ -206,7 +206,7 @@ REFUSED: list[tuple[list[str], str]] = [
     ([*SWEEP, "--out", "{file}"], "a file is in the way"),
     ([*SWEEP, "--out", "{sweep_corrupt}"], "sweep.json is corrupt"),
     ([*SWEEP, "--out", "{sweep_list}"], "not an scn sweep manifest"),
-    ([*SWEEP, "--out", "{sweep_binary}"], "is not text"),
+    ([*SWEEP, "--out", "{sweep_binary}"], "sweep.json is corrupt"),
     # -- experiment run (list takes no options: its bad inputs are parse errors)
     (["experiment", "run", "nope", "--out", "out/exp"], "unknown experiment 'nope'"),
     ([*EXPERIMENT, "--preset", "nope"], "has no preset 'nope'"),
