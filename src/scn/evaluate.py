@@ -17,12 +17,10 @@ from scn.policies import InferencePolicy, load_policy
 from scn.policies.modules import View
 from scn.trainers.rollout import EpisodeResults, play_episodes
 
-EvalResult = EpisodeResults
-
 
 def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_noise: float = 0.0,
              obs_noise: float = 0.0, view: View = "full", seed: int = 0,
-             env: gym.Env | None = None) -> EvalResult:
+             env: gym.Env | None = None) -> EpisodeResults:
     """Run ``episodes`` episodes (reset seeds ``seed, seed + 1, ...``) and return their returns.
 
     ``env``: an already made ``env_id`` env to reuse (left open); by default one is made and closed.

@@ -147,8 +147,6 @@ class Cell:
                        int(d["total_timesteps"]), dict(d.get("config") or {}),
                        int(d.get("checkpoint_every", 10)), d.get("backend", "gymnasium"))
         except (KeyError, TypeError, ValueError) as e:
-            if isinstance(e, ScnError):
-                raise
             raise ScnError(f"malformed cell in a sweep manifest ({type(e).__name__}: {e})") from e
 
 
@@ -243,8 +241,6 @@ class Evaluation:
         except KeyError as e:
             raise ScnError(f"malformed evaluation in a sweep manifest (missing {e})") from e
         except (TypeError, ValueError) as e:
-            if isinstance(e, ScnError):
-                raise
             raise ScnError(f"malformed evaluation in a sweep manifest ({e})") from e
 
 
