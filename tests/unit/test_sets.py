@@ -226,8 +226,8 @@ def test_manifest_round_trip(tmp_path):
     cell = doc["cells"][0]
     assert cell["path"] == "Hopper-v5/ppo/scn-16/seed-1" and cell["config"]["num_steps"] == 64
     ev = doc["evaluations"][-1]
-    assert ev["path"] == "evals/Hopper-v5/es/pseudo-scn-16/seed-2/full_none_0.json"
-    assert ev["sources"] == ["Hopper-v5/es/linear/seed-2", "Hopper-v5/es/mlp-16/seed-2"]
+    assert ev["path"] == "evals/Hopper-v5/es/pseudo-scn1-16/seed-2/full_none_0.json"
+    assert ev["sources"] == ["Hopper-v5/es/linear/seed-2", "Hopper-v5/es/mlp1-16/seed-2"]
     assert load_manifest(tmp_path) == sw
 
 
@@ -295,3 +295,15 @@ def test_bad_cli_input(tmp_path, capsys, args, fragment):
     err = capsys.readouterr().err
     assert err.startswith("scn: error:") and fragment in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_ablation_mlp_has_exactly_the_nonlinear_stream_of_scn16():
+    """ES's SCN-16 stream is one layer of 16, PPO's two: the ablation MLP follows each."""
+    for algo, family in (("es", "es"), ("ppo", "ppo")):
+        assert parse_spec(sets.ablation_mlp(algo), family).hidden == parse_spec("scn-16", family).hidden
+    assert (sets.ablation_mlp("es"), sets.ablation_mlp("ppo")) == ("mlp1-16", "mlp-16")
+    sweep = sets.EXPERIMENTS["ablation"].sweep(budget=1000, seeds=(1,), envs=("Hopper-v5",),
+                                          algos=("ppo", "es"))
+    assert [(c.algo, c.policy) for c in sweep.cells] == [
+        ("ppo", "scn-16"), ("ppo", "linear"), ("ppo", "mlp-16"),
+        ("es", "scn-16"), ("es", "linear"), ("es", "mlp1-16")]

@@ -24,6 +24,7 @@ from typing import Any
 
 from scn.errors import ScnError
 from scn.experiments.sweep import Cell, Evaluation, Sweep, with_overrides
+from scn.policies.specs import parse_spec
 from scn.trainers import get_trainer, trainers
 from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig
@@ -95,17 +96,31 @@ def check_grid_options(budget: int, seeds: Sequence[int], envs: Sequence[str],
                        f"got --algos {', '.join(wrong)}")
 
 
-def grid(algos: Sequence[str], envs: Sequence[str], policies: Sequence[str],
+def ablation_mlp(algo: str, width: int = 16) -> str:
+    """The spec of the ablation MLP of ``scn-W`` under a trainer: an ordinary MLP with exactly
+    the hidden layers of SCN's nonlinear stream (``mlp-16`` = 16x16 under PPO and ACKTR,
+    ``mlp1-16`` under ES, whose SCN-16 has one hidden layer)."""
+    fam = get_trainer(algo).policy_family
+    depth = len(parse_spec(f"scn-{width}", fam).hidden)
+    bare = f"mlp-{width}"
+    return bare if len(parse_spec(bare, fam).hidden) == depth else f"mlp{depth}-{width}"
+
+
+def grid(algos: Sequence[str], envs: Sequence[str],
+         policies: Sequence[str] | Callable[[str], Sequence[str]],
          seeds: Sequence[int], budget: int, overrides: Overrides = None,
          checkpoint_every: int = 10, bases: Mapping[str, Any] | None = None,
          backend: str = "gymnasium") -> tuple[Cell, ...]:
     """Every (seed, env, algo, policy) cell, seed-major, duplicates dropped.
 
-    Each trainer's config is ``bases[algo]`` (the set's settings; default: the trainer's
-    defaults) with ``overrides[algo]`` applied: an override always wins, whatever its value.
-    Overrides for a trainer the grid does not run are refused.
+    ``policies`` is one list for every trainer, or a function of the trainer's name (the
+    ablation MLP differs between ES and PPO). Each trainer's config is ``bases[algo]`` (the
+    set's settings; default: the trainer's defaults) with ``overrides[algo]`` applied: an
+    override always wins, whatever its value. Overrides for a trainer the grid does not run are
+    refused.
     """
-    if not policies:
+    policies_of = policies if callable(policies) else (lambda algo: policies)
+    if not all(policies_of(algo) for algo in algos):
         raise ScnError("empty grid: no policies")
     overrides, bases = dict(overrides or {}), dict(bases or {})
     unused = sorted(set(overrides) - set(algos))
@@ -118,7 +133,7 @@ def grid(algos: Sequence[str], envs: Sequence[str], policies: Sequence[str],
     for seed in seeds:
         for env in envs:
             for algo in algos:
-                for policy in policies:
+                for policy in policies_of(algo):
                     cells.append(Cell(algo, env, policy, seed, budget, configs[algo],
                                       checkpoint_every, backend))
     return tuple(dict.fromkeys(cells))
@@ -187,13 +202,13 @@ def ablation(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
              overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs its parts trained alone: Linear and the ablation MLP (paper set 3, Figure 7).
 
-    The ablation MLP is the size of SCN-16's nonlinear module: ``mlp-16``, two hidden layers of 16
-    under PPO (Figure 7 is PPO's). Under ES ``mlp-16`` is also 16x16 while SCN-16's nonlinear
-    module has one hidden layer of 16 (the spec grammar has no one-layer MLP of a bare width).
+    The ablation MLP has exactly the hidden layers of SCN-16's nonlinear module
+    (``ablation_mlp``): ``mlp-16``, two hidden layers of 16, under PPO (Figure 7 is PPO's) and
+    ACKTR; ``mlp1-16``, one hidden layer of 16, under ES.
     """
     check_grid_options(budget, seeds, envs, algos, "ablation")
-    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, overrides,
-                 checkpoint_every)
+    cells = grid(algos, envs, lambda algo: ("scn-16", "linear", ablation_mlp(algo)), seeds,
+                 budget, overrides, checkpoint_every)
     return Sweep("ablation", cells, (), "SCN-16 vs Linear vs MLP-16 (paper set 3)")
 
 
@@ -206,19 +221,19 @@ def learned_structure(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_S
     Trains SCN-16, Linear and the ablation MLP-16 (ES and PPO, as the paper's percentages are),
     then evaluates without noise: SCN-L (the SCN-16 run, linear stream alone) against the Linear
     run; SCN-N (the nonlinear stream alone) against the MLP-16 run; and pseudo-SCN (the trained
-    Linear and MLP-16 policies summed) against the full SCN-16. Under ES, ``mlp-16`` is 16x16 and
-    SCN-16's nonlinear stream is one layer of 16 (see ``ablation``).
+    Linear and MLP-16 policies summed) against the full SCN-16. The MLP is the ablation MLP of
+    ``ablation`` (``mlp1-16`` under ES, whose SCN-16 stream has one layer of 16).
     """
     check_grid_options(budget, seeds, envs, algos, "learned-structure")
-    cells = grid(algos, envs, ("scn-16", "linear", "mlp-16"), seeds, budget, overrides,
-                 checkpoint_every)
+    cells = grid(algos, envs, lambda algo: ("scn-16", "linear", ablation_mlp(algo)), seeds,
+                 budget, overrides, checkpoint_every)
     by_key = {(c.algo, c.env_id, c.seed, c.policy): c for c in cells}
     evals = []
     for c in cells:
         if c.policy != "scn-16":
             continue
         lin = by_key[(c.algo, c.env_id, c.seed, "linear")]
-        mlp = by_key[(c.algo, c.env_id, c.seed, "mlp-16")]
+        mlp = by_key[(c.algo, c.env_id, c.seed, ablation_mlp(c.algo))]
         evals += [Evaluation("run", (c,), module, episodes=episodes)
                   for module in ("full", "linear", "nonlinear")]
         evals += [Evaluation("run", (lin,), episodes=episodes),

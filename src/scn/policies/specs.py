@@ -5,7 +5,7 @@ Parsed here and nowhere else.
 Grammar::
 
     spec   := ["cnn-"] body
-    body   := "linear" | "loco" ["-" C] | ("mlp" | "scn") "-" W ("x" W)*
+    body   := "linear" | "loco" ["-" C] | ("mlp" | "scn") [D] "-" W ("x" W)*
 
 A bare width ``W`` takes the paper's default depth for the trainer family, so that a spec
 string names the network the paper trains:
@@ -15,7 +15,10 @@ string names the network the paper trains:
 * on a Nature-CNN trunk (``cnn-`` prefix, Atari): one hidden layer for both (``cnn-mlp-512``,
   ``cnn-scn-8``), as in the paper's Atari section.
 
-``WxW...`` gives the widths explicitly and overrides the default depth.
+``WxW...`` gives the widths explicitly, and a depth ``D`` after the kind gives ``D`` layers of
+width ``W`` (``mlp1-16``: one hidden layer of 16, ``scn3-64`` = ``scn-64x64x64``); either
+overrides the default depth. ES's ablation MLP, the size of ES SCN-16's nonlinear stream, is
+``mlp1-16``.
 
 Case and surrounding whitespace do not matter: ``SCN-16`` is ``scn-16``. ``normalize_spec`` gives
 the spelling that configs and run directory names record (lower case, as the user wrote it
@@ -38,10 +41,12 @@ MAX_SIZE = 1_000_000
 """Largest width or number of sinusoids a spec may name."""
 
 ACCEPTED = (
-    "accepted: mlp-W, scn-W, explicit widths such as scn-32x32, linear, loco or loco-C, "
-    "each optionally prefixed with cnn- for image observations (e.g. cnn-scn-8)"
+    "accepted: mlp-W, scn-W, explicit widths such as scn-32x32, a depth such as mlp1-16 (one "
+    "hidden layer of 16), linear, loco or loco-C, each optionally prefixed with cnn- for image "
+    "observations (e.g. cnn-scn-8)"
 )
 _WIDTHS = re.compile(r"[1-9][0-9]*(x[1-9][0-9]*)*")
+_KIND = re.compile(r"(mlp|scn|loco)([1-9][0-9]*)?")
 
 
 @dataclass(frozen=True)
@@ -63,13 +68,15 @@ class PolicySpec:
 
     @property
     def name(self) -> str:
-        """Canonical spec string (``scn-16x16``), parseable back to this spec in the same
-        trainer family; a single hidden layer is written as a bare width (``scn-16``), which is
-        explicit only where the family's default depth is one (ES's SCN, a CNN trunk)."""
+        """Canonical spec string (``scn-16x16``, ``mlp1-16``), parseable back to this spec in
+        every trainer family: a single hidden layer is written with its depth (``scn1-16``),
+        except on a CNN trunk, whose default depth is one in every family (``cnn-scn-8``)."""
         if self.kind == "linear":
             body = "linear"
         elif self.kind == "loco":
             body = f"loco-{self.components}"
+        elif len(self.hidden) == 1 and not self.cnn:
+            body = f"{self.kind}1-{self.hidden[0]}"
         else:
             body = f"{self.kind}-" + "x".join(str(w) for w in self.hidden)
         return ("cnn-" if self.cnn else "") + body
@@ -99,9 +106,14 @@ def parse_spec(text: str, algo: Algo) -> PolicySpec:
         return PolicySpec("linear", cnn=cnn)
     if body == "loco":
         return PolicySpec("loco", components=DEFAULT_LOCO_COMPONENTS, cnn=cnn)
-    kind, sep, arg = body.partition("-")
-    if kind not in ("mlp", "scn", "loco"):
+    head, sep, arg = body.partition("-")
+    match = _KIND.fullmatch(head)
+    if match is None:
         raise ScnError(f"unknown policy spec {text!r}: {ACCEPTED}")
+    kind, depth = match.group(1), match.group(2)
+    if depth is not None and (kind == "loco" or len(depth) > 3):
+        raise ScnError(f"malformed policy spec {text!r}: a depth (mlp1-16) is for mlp and scn, "
+                       f"at most 999 layers; {ACCEPTED}")
     if not sep or not arg:
         raise ScnError(f"malformed policy spec {text!r}: '{kind}-' needs a size; {ACCEPTED}")
     if not _WIDTHS.fullmatch(arg):
@@ -119,7 +131,13 @@ def parse_spec(text: str, algo: Algo) -> PolicySpec:
             raise ScnError(f"malformed policy spec {text!r}: loco takes one size, the number of "
                            f"sinusoids (loco-16); {ACCEPTED}")
         return PolicySpec("loco", components=sizes[0], cnn=cnn)
-    if len(sizes) == 1:
+    if depth is not None:
+        if len(sizes) != 1:
+            raise ScnError(f"malformed policy spec {text!r}: give a depth with one width "
+                           f"({kind}{depth}-{sizes[0]}) or explicit widths ({kind}-{arg}), not "
+                           f"both; {ACCEPTED}")
+        sizes = sizes * int(depth)
+    elif len(sizes) == 1:
         sizes = sizes * default_depth(kind, algo, cnn)
     return PolicySpec(kind, hidden=sizes, cnn=cnn)
 

@@ -4,7 +4,11 @@ and the order tables and legends list them in (SCN first, then MLP, wider first)
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+
+from scn.errors import ScnError
+from scn.policies.specs import parse_spec
+from scn.trainers import get_trainer
 
 
 def prefix(label: str) -> str:
@@ -13,8 +17,28 @@ def prefix(label: str) -> str:
 
 
 def family(label: str) -> str:
-    """``scn``, ``mlp``, ``linear``, ``loco`` ... of a policy label (ignoring a ``cnn-`` trunk)."""
-    return label[len(prefix(label)):].split("-")[0]
+    """``scn``, ``mlp``, ``linear``, ``loco`` ... of a policy label (ignoring a ``cnn-`` trunk and
+    a depth: ``mlp1-16`` is an ``mlp``)."""
+    return label[len(prefix(label)):].split("-")[0].rstrip("0123456789")
+
+
+def ablation_mlp(scn_label: str, algo: str, labels: Iterable[str]) -> str:
+    """The label among ``labels`` of the ablation MLP of an SCN: the MLP with exactly the hidden
+    layers of its nonlinear stream in the trainer's family (``scn-16`` under ES: ``mlp1-16``;
+    under PPO: ``mlp-16``). Falls back to the same-width label ``mlp-W`` for unparseable labels.
+    """
+    same_width = scn_label.replace("scn", "mlp", 1)
+    try:
+        fam = get_trainer(algo).policy_family
+        target = parse_spec(scn_label, fam)
+        for label in labels:
+            if family(label) == "mlp" and prefix(label) == prefix(scn_label):
+                spec = parse_spec(label, fam)
+                if spec.hidden == target.hidden:
+                    return label
+    except ScnError:
+        pass
+    return same_width
 
 
 def policy_order(label: str) -> tuple:

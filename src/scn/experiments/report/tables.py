@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import family, policy_order, prefix, span
+from scn.experiments.report.labels import ablation_mlp, family, policy_order, prefix, span
 from scn.experiments.report.load import Eval, Inventory, Key, Run
 from scn.experiments.report.rows import (
     AblationRow,
@@ -173,8 +173,9 @@ def ablation_rows(training: list[TrainingRow]) -> list[AblationRow]:
     for (env_id, algo, policy), row in sorted(by.items()):
         if family(policy) != "scn":
             continue
+        labels = [p for (e, a, p) in by if (e, a) == (env_id, algo)]
         members = [("scn", row), ("linear", by.get((env_id, algo, prefix(policy) + "linear"))),
-                   ("ablation-mlp", by.get((env_id, algo, policy.replace("scn-", "mlp-", 1))))]
+                   ("ablation-mlp", by.get((env_id, algo, ablation_mlp(policy, algo, labels))))]
         if all(r is None for _, r in members[1:]):
             continue
         out += [AblationRow(env_id, algo, policy, role, r.policy, r.seeds, r.final_mean,
@@ -197,14 +198,16 @@ def _pseudo_target(label: str, scn_labels: Sequence[str]) -> str | None:
     return scn_labels[0] if len(scn_labels) == 1 else None
 
 
-def _structure_tests(labels: Iterable[str]) -> list[tuple[str, tuple[str, str], tuple[str, str]]]:
+def _structure_tests(labels: Iterable[str],
+                     algo: str) -> list[tuple[str, tuple[str, str], tuple[str, str]]]:
     """``(test, (subject, module), (reference, module))`` for the evaluated labels."""
+    labels = list(labels)
     scns = sorted((p for p in labels if family(p) == "scn"), key=policy_order)
     tests = []
     for s in scns:
         tests.append(("SCN-L / Linear", (s, "linear"), (prefix(s) + "linear", "full")))
         tests.append(("SCN-N / ablation MLP", (s, "nonlinear"),
-                      (s.replace("scn-", "mlp-", 1), "full")))
+                      (ablation_mlp(s, algo, labels), "full")))
     for p in sorted(x for x in labels if x.startswith("pseudo-")):
         target = _pseudo_target(p, scns) or "scn-?"
         tests.append(("pseudo-SCN / SCN", (p, "full"), (target, "full")))
@@ -222,7 +225,7 @@ def learned_structure_rows(inv: Inventory) -> list[StructureRow]:
     out = []
     for env_id, algo in sorted({(e.env_id, e.algo) for e in clean}):
         labels = {e.policy for e in clean if (e.env_id, e.algo) == (env_id, algo)}
-        for test, (subj, smod), (ref, rmod) in _structure_tests(labels):
+        for test, (subj, smod), (ref, rmod) in _structure_tests(labels, algo):
             sv = pick.get((env_id, algo, subj, smod))
             if not sv:
                 continue

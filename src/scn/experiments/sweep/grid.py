@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
@@ -192,7 +193,7 @@ class Evaluation:
             if len(self.sources) != 2 or self.module != "full":
                 raise ScnError("a pseudo-SCN evaluation sums two runs (linear, mlp), module full")
             lin, mlp = self.sources
-            if lin.policy != "linear" or not mlp.policy.startswith("mlp-"):
+            if lin.policy != "linear" or not re.match(r"mlp[0-9]*-", mlp.policy):
                 raise ScnError(f"pseudo-SCN sums a linear run and an mlp run, got {lin.policy} "
                                f"and {mlp.policy}")
             if (lin.env_id, lin.algo, lin.seed) != (mlp.env_id, mlp.algo, mlp.seed):
@@ -213,10 +214,11 @@ class Evaluation:
 
     @property
     def label(self) -> str:
-        """The run's policy spec, or ``pseudo-scn-W`` for linear + ``mlp-W``."""
+        """The run's policy spec, or ``pseudo-scn-W`` for linear + ``mlp-W`` (``pseudo-scn1-16``
+        for linear + ``mlp1-16``)."""
         if self.kind == "run":
             return self.sources[0].policy
-        return "pseudo-scn-" + self.sources[1].policy.removeprefix("mlp-")
+        return "pseudo-" + self.sources[1].policy.replace("mlp", "scn", 1)
 
     @property
     def output(self) -> str:
