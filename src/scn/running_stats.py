@@ -87,6 +87,14 @@ def stddev(var, epsilon: float = EPSILON):
     return _namespace(var).sqrt(var + epsilon)
 
 
+def floored_stddev(var, min_var: float):
+    """``sqrt(max(var, min_var))``: OpenAI-ES's observation std (es-starter's ``RunningStat.std``
+    floors the variance at 1e-2, so the std is at least 0.1). Near-constant features (contact
+    forces) stay near zero after normalisation instead of being blown up to the clip."""
+    xp = _namespace(var)
+    return xp.sqrt(xp.maximum(var, min_var))
+
+
 def standardize(x, mean, std, clip: float):
     """``clip((x - mean) / std, -clip, clip)``, with ``std`` from ``stddev`` (computed once where
     the statistics are frozen, as in an ES generation)."""

@@ -10,11 +10,13 @@ import jax
 import numpy as np
 import pytest
 
+from scn.envs import make_env
 from scn.errors import ScnError
 from scn.evaluate import evaluate, load_run
 from scn.policies import read_policy_file
 from scn.trainers import RunSpec, train
-from scn.trainers.es import ESConfig
+from scn.trainers.es import FINAL_EVAL_SEED, ESConfig
+from scn.trainers.rollout import play_episodes
 
 RUN = RunSpec("Hopper-v5", "scn-16", 7, 3000, checkpoint_every=1)
 CFG = ESConfig(population=8, obs_norm_prob=0.5)
@@ -72,8 +74,20 @@ def test_es_run_directory(serial_run):
     assert len(rows) == 1 + summary["generations"]
     policy, config = load_run(serial_run)
     assert policy.policy.head == "deterministic" and policy.obs_clip == 5.0
+    assert policy.obs_min_var == 0.01  # es-starter's std floor travels with the policy file
     res = evaluate(policy, config["env_id"], episodes=2, action_noise=0.1, view="linear")
     assert len(res.returns) == 2
+    # the final unperturbed policy, 10 noise-free episodes, not counted in the budget; the saved
+    # policy replays them exactly
+    final = summary["theta_eval"]
+    assert final["episodes"] == 10 and final["counted_in_budget"] is False
+    lengths = [int(row.split(",")[2]) for row in
+               (serial_run / "episodes.csv").read_text().splitlines()[1:]]
+    assert summary["timesteps"] == sum(lengths)  # the population's steps, nothing else
+    replay = play_episodes(policy, make_env("Hopper-v5"), episodes=10,
+                           seed=FINAL_EVAL_SEED + 1000 * RUN.seed)
+    assert replay.returns == final["returns"]
+    assert final["mean"] == pytest.approx(np.mean(final["returns"]))
 
 
 def scn_es(out, extra=()):

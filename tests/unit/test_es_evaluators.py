@@ -69,6 +69,23 @@ def test_runner_results_do_not_depend_on_the_subset():
     np.testing.assert_array_equal(part.lengths, full.lengths[[1, 5]])
 
 
+def test_action_noise_is_each_members_own_and_does_not_depend_on_the_subset():
+    """es-starter's training-rollout action noise: it changes the returns, and a member's noise
+    stream is its own (seeded by its episode seed and index), so any split of the population
+    over workers plays the same episodes."""
+    import dataclasses
+
+    ev = SerialEvaluator("Hopper-v5", "scn-16")
+    task = dataclasses.replace(make_task(ev.runner.num_params, h=4, seed=3, obs_dim=11),
+                               action_noise=0.05)
+    full = ev.evaluate(task)
+    part = ev.runner.run(task, np.array([6, 1]))
+    np.testing.assert_array_equal(part.returns, full.returns[[6, 1]])
+    quiet = ev.evaluate(dataclasses.replace(task, action_noise=0.0))
+    assert not np.array_equal(quiet.returns, full.returns)
+    ev.close()
+
+
 def test_obs_stats_merge_equals_stats_of_recorded_observations():
     rng = np.random.default_rng(0)
     per_member = [rng.normal(2.0, 3.0, (n, 3)) for n in (5, 0, 7, 4)]
@@ -112,17 +129,22 @@ def test_member_thetas_are_mirrored_and_do_not_depend_on_the_subset():
     np.testing.assert_array_equal(member_thetas(task, np.array([6, 1])), everyone[[6, 1]])
 
 
-def test_obs_normalizer_is_the_clipped_standardisation_on_numpy_and_jax():
+def test_obs_normalizer_is_es_starters_floored_standardisation_on_numpy_and_jax():
+    """``clip((obs - mean) / sqrt(max(var, 1e-2)))``: a near-constant feature (var 1e-6, a
+    contact force at rest) is divided by 0.1, not by 1e-3."""
     import jax
     import jax.numpy as jnp
 
     rng = np.random.default_rng(1)
-    mean, var = rng.normal(size=3), rng.uniform(0.1, 3.0, 3)
-    obs = rng.normal(0.0, 4.0, (10, 3))
-    z = ObsNormalizer.of(mean, var, 1.5)(obs)
-    np.testing.assert_array_equal(z, np.clip((obs - mean) / np.sqrt(var + 1e-8), -1.5, 1.5))
-    assert (np.abs(z) == 1.5).any()
-    jz = jax.jit(lambda o, m, v, c: ObsNormalizer.of(m, v, c)(o))(
+    mean, var = rng.normal(size=4), np.concatenate([rng.uniform(0.1, 3.0, 3), [1e-6]])
+    obs = rng.normal(0.0, 4.0, (10, 4))
+    obs[:, 3] = mean[3] + 1e-3
+    z = ObsNormalizer.of(mean, var, 1.5, 1e-2)(obs)
+    np.testing.assert_array_equal(
+        z, np.clip((obs - mean) / np.sqrt(np.maximum(var, 1e-2)), -1.5, 1.5))
+    assert (np.abs(z[:, :3]) == 1.5).any()
+    np.testing.assert_allclose(z[:, 3], 1e-2)  # VecNormalize's std would give 1.0 here
+    jz = jax.jit(lambda o, m, v, c: ObsNormalizer.of(m, v, c, 1e-2)(o))(
         jnp.asarray(obs, jnp.float32), jnp.asarray(mean, jnp.float32),
         jnp.asarray(var, jnp.float32), 1.5)
-    np.testing.assert_allclose(np.asarray(jz), z, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jz), z, rtol=1e-4, atol=1e-5)

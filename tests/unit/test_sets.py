@@ -300,7 +300,8 @@ def test_bad_cli_input(tmp_path, capsys, args, fragment):
 def test_ablation_mlp_has_exactly_the_nonlinear_stream_of_scn16():
     """ES's SCN-16 stream is one layer of 16, PPO's two: the ablation MLP follows each."""
     for algo, family in (("es", "es"), ("ppo", "ppo")):
-        assert parse_spec(sets.ablation_mlp(algo), family).hidden == parse_spec("scn-16", family).hidden
+        hidden = parse_spec("scn-16", family).hidden
+        assert parse_spec(sets.ablation_mlp(algo), family).hidden == hidden
     assert (sets.ablation_mlp("es"), sets.ablation_mlp("ppo")) == ("mlp1-16", "mlp-16")
     sweep = sets.EXPERIMENTS["ablation"].sweep(budget=1000, seeds=(1,), envs=("Hopper-v5",),
                                           algos=("ppo", "es"))

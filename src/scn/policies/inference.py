@@ -17,7 +17,7 @@ from scn.errors import ScnError
 from scn.policies.layout import CPG, Affine, read_layers
 from scn.policies.modules import View
 from scn.policies.policy import Params, Policy
-from scn.running_stats import RunningMeanStd
+from scn.running_stats import RunningMeanStd, floored_stddev, standardize
 
 Forward = Callable[[np.ndarray, np.ndarray | None, View], np.ndarray]
 Stream = Callable[[np.ndarray, np.ndarray | None], np.ndarray]  # (obs, t) -> output
@@ -99,11 +99,14 @@ class InferencePolicy:
     """
 
     def __init__(self, policy: Policy, params: Params, obs_norm: RunningMeanStd | None = None,
-                 obs_clip: float = 10.0):
+                 obs_clip: float = 10.0, obs_min_var: float | None = None):
         self.policy = policy
         self.params = params
         self.obs_norm = obs_norm
         self.obs_clip = obs_clip
+        self.obs_min_var = obs_min_var
+        """None: VecNormalize's ``sqrt(var + 1e-8)`` (PPO, ACKTR); a number: ES's floored std
+        ``sqrt(max(var, obs_min_var))``."""
         self._forward = numpy_forward(policy, params)
 
     def raw(self, obs: np.ndarray, t: np.ndarray | float | None = None,
@@ -117,7 +120,10 @@ class InferencePolicy:
         single = obs.ndim == len(self.policy.obs_shape)
         if single:
             obs = obs[None]
-        if self.obs_norm is not None:
+        if self.obs_norm is not None and self.obs_min_var is not None:
+            obs = standardize(obs, self.obs_norm.mean,
+                              floored_stddev(self.obs_norm.var, self.obs_min_var), self.obs_clip)
+        elif self.obs_norm is not None:
             obs = self.obs_norm.normalize(obs, self.obs_clip)
         if not self.policy.spec.cnn:
             obs = obs.astype(np.float32, copy=False)

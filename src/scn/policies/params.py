@@ -4,11 +4,14 @@ A policy file is one msgpack document (written atomically)::
 
     {"format": "scn-policy", "version": 1, "scn_version": ..., "spec": "scn-16x16",
      "algo": "ppo", "obs_shape": [17], "action": {...}, "params": {...},
-     "obs_norm": {"mean", "var", "count"} | None, "obs_clip": 10.0, "metadata": {...},
+     "obs_norm": {"mean", "var", "count"[, "min_var"]} | None, "obs_clip": 10.0,
+     "metadata": {...},
      "sha256": hex digest of the msgpack of the rest}
 
-A file whose checksum does not match is refused; files written before the checksum (no
-``sha256``) load unverified (``scn.fileio.load_checked``).
+``min_var`` is there for ES policies, whose normaliser floors the variance (es-starter's std
+floor, ``scn.running_stats.floored_stddev``); without it the std is VecNormalize's
+``sqrt(var + 1e-8)``. A file whose checksum does not match is refused; files written before
+the checksum (no ``sha256``) load unverified (``scn.fileio.load_checked``).
 """
 
 from __future__ import annotations
@@ -59,8 +62,12 @@ def count_params(policy: Policy) -> ParamCount:
 
 def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
                 obs_norm: RunningMeanStd | None = None, obs_clip: float = 10.0,
-                metadata: dict[str, Any] | None = None) -> None:
+                metadata: dict[str, Any] | None = None,
+                obs_min_var: float | None = None) -> None:
     """Write params + spec + spaces + observation-normaliser state to one file, atomically."""
+    norm = None if obs_norm is None else obs_norm.to_dict()
+    if norm is not None and obs_min_var is not None:
+        norm["min_var"] = float(obs_min_var)
     doc = {
         "format": FORMAT,
         "version": VERSION,
@@ -70,7 +77,7 @@ def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
         "obs_shape": list(policy.obs_shape),
         "action": policy.action.to_dict(),
         "params": jax.tree.map(np.asarray, params),
-        "obs_norm": None if obs_norm is None else obs_norm.to_dict(),
+        "obs_norm": norm,
         "obs_clip": float(obs_clip),
         "metadata": metadata or {},
     }
@@ -112,4 +119,10 @@ def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMe
 def load_policy(path: str | os.PathLike) -> InferencePolicy:
     """Load a policy file as a numpy-in / numpy-out ``InferencePolicy``."""
     policy, params, norm, doc = read_policy_file(path)
-    return InferencePolicy(policy, params, norm, doc["obs_clip"])
+    return InferencePolicy(policy, params, norm, doc["obs_clip"], obs_min_var(doc))
+
+
+def obs_min_var(doc: dict) -> float | None:
+    """The variance floor of a policy file's normaliser (ES), or None (VecNormalize's std)."""
+    norm = doc.get("obs_norm")
+    return None if norm is None or norm.get("min_var") is None else float(norm["min_var"])

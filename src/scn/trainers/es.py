@@ -1,11 +1,15 @@
 """OpenAI-ES (Salimans et al. 2017) with the paper's settings, for every deterministic policy spec.
 
-Each generation: draw one noise seed and one episode seed per mirrored pair; an evaluator plays
-one episode for each member ``theta +- sigma eps_i`` (perturbations regenerated from seeds, never
-shipped); returns are centered-ranked jointly; the ES gradient feeds Adam together with an L2
-term; observation statistics from a random 1% of the rollouts are merged into the normaliser that
-the next generation uses. The unperturbed policy plays one extra episode per generation, logged
-and never used. The budget counts the population's env steps.
+As es-starter (openai/evolution-strategies-starter) runs it. Each generation: draw one noise
+seed and one episode seed per mirrored pair; an evaluator plays one episode for each member
+``theta +- sigma eps_i`` (perturbations regenerated from seeds, never shipped), with Gaussian
+action noise of std 0.01 (es-starter's MuJoCo configurations); returns are centered-ranked
+jointly; the ES gradient feeds Adam together with an L2 term; observation statistics from a
+random 1% of the rollouts are merged into the normaliser that the next generation uses, whose
+std is floored at 0.1 (es-starter's ``sqrt(max(var, 1e-2))``). The unperturbed policy plays one
+extra noise-free episode per generation (``theta_return``, es-starter's eval rollouts), logged
+and never used for the update, and at the end of the run ``final_eval_episodes`` more
+(``summary.json``'s ``theta_eval``). The budget counts the population's env steps only.
 
 The update is written here rather than taken from evosax: evosax's ``Open_ES.ask`` materialises
 the whole perturbed population on the driver, while our evaluators regenerate perturbations from
@@ -67,6 +71,11 @@ def mirrored_gradient(noise: np.ndarray, returns_pos: np.ndarray,
     return weights @ noise / shaped.size
 
 
+FINAL_EVAL_SEED = 1_000_000
+"""First reset seed of the final evaluation (plus 1000 x the run's seed): away from the seeds
+that training draws."""
+
+
 # -- the trainer -------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ESConfig:
@@ -86,6 +95,16 @@ class ESConfig:
     """Probability that a member's rollout contributes to the observation statistics."""
     obs_clip: float = 5.0
     """Clip normalised observations to +-obs_clip."""
+    obs_min_var: float = 1e-2
+    """Floor on the variance the observation std is computed from: ``std = sqrt(max(var,
+    obs_min_var))``, es-starter's 1e-2 (std at least 0.1), so near-constant features are not
+    blown up to the clip."""
+    action_noise: float = 0.01
+    """Std of the Gaussian noise added to continuous actions in the population's rollouts
+    (es-starter's MuJoCo configurations: 0.01); none in the unperturbed policy's episodes."""
+    final_eval_episodes: int = 10
+    """Noise-free episodes of the final unperturbed policy at the end of the run, reported as
+    ``theta_eval`` in summary.json; their env steps are not counted in the budget."""
     episodes: int = 1
     """Episodes per member; its fitness is their mean return (both members of a mirrored pair
     play the same ones). Less noise per generation, for as many env steps as that many times the
@@ -99,9 +118,10 @@ class ESConfig:
     """Ray cluster to join ('auto' for the local cluster's head); None starts a local Ray."""
 
     def __post_init__(self):
-        check_fields(self, at_least_one=("population", "episodes", "num_workers"),
-                     positive=("sigma", "learning_rate", "obs_clip"), non_negative=("l2_coef",),
-                     unit=("obs_norm_prob",))
+        check_fields(self, at_least_one=("population", "episodes", "num_workers",
+                                         "final_eval_episodes"),
+                     positive=("sigma", "learning_rate", "obs_clip", "obs_min_var"),
+                     non_negative=("l2_coef", "action_noise"), unit=("obs_norm_prob",))
         if self.population % 2:
             raise ScnError(f"ESConfig.population must be even (mirrored pairs), got "
                            f"{self.population}")
@@ -148,7 +168,7 @@ class ESLearner:
     """ES's side of the trainer contract: one generation per iteration.
 
     The budget counts the population's env steps; the unperturbed policy's probe episode each
-    generation is logged (``theta_return``) and not counted.
+    generation (``theta_return``) and the final evaluation are logged and not counted.
     """
 
     def __init__(self, run: RunSpec, cfg: ESConfig):
@@ -184,7 +204,7 @@ class ESLearner:
         played = [self.evaluator.evaluate(Task(
             self.theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
             rng.random(cfg.population) < cfg.obs_norm_prob, self.stats.mean, self.stats.var,
-            cfg.obs_clip)) for _ in range(cfg.episodes)]
+            cfg.obs_clip, cfg.obs_min_var, cfg.action_noise)) for _ in range(cfg.episodes)]
         fitness = np.mean([res.returns for res in played], axis=0)
         noise = np.stack([perturbation(s, self.theta.size) for s in noise_seeds])
         grad = mirrored_gradient(noise, fitness[:h], fitness[h:]).astype(np.float32)
@@ -211,7 +231,8 @@ class ESLearner:
                      "losses/grad_norm": metrics["grad_norm"]})
 
     def inference_policy(self) -> InferencePolicy:
-        return InferencePolicy(self.policy, self.unravel(self.theta), self.stats, self.cfg.obs_clip)
+        return InferencePolicy(self.policy, self.unravel(self.theta), self.stats, self.cfg.obs_clip,
+                               self.cfg.obs_min_var)
 
     def state_dict(self) -> dict[str, Any]:
         return {"theta": self.theta, "opt_state": serialization.to_state_dict(self.opt_state),
@@ -225,10 +246,18 @@ class ESLearner:
 
     def save_policy(self, path: Path, metadata: dict[str, Any]) -> None:
         save_policy(path, self.policy, self.unravel(self.theta), self.stats, self.cfg.obs_clip,
-                    metadata=metadata)
+                    metadata=metadata, obs_min_var=self.cfg.obs_min_var)
 
     def summary_extra(self, iteration: int) -> dict[str, Any]:
-        return {"generations": iteration}
+        """Generations, and the final unperturbed policy's noise-free evaluation (reset seeds
+        from the run's seed alone, so a resumed run reports the same)."""
+        res = play_episodes(self.inference_policy(), self.env,
+                            episodes=self.cfg.final_eval_episodes,
+                            seed=FINAL_EVAL_SEED + 1000 * self.run.seed)
+        return {"generations": iteration, "theta_eval": {
+            "episodes": len(res.returns), "mean": float(np.mean(res.returns)),
+            "std": float(np.std(res.returns)), "returns": [float(r) for r in res.returns],
+            "steps": int(np.sum(res.lengths)), "counted_in_budget": False}}
 
     def close(self) -> None:
         try:

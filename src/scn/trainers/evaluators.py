@@ -1,8 +1,10 @@
 """ES population evaluators behind one interface: ``serial``, ``process`` (and Ray, see es.py).
 
 A generation's work is a ``Task``: the current parameter vector, sigma, one noise seed and one
-episode seed per mirrored pair, which members record observation statistics, and the frozen
-observation normaliser. Evaluators regenerate every perturbation from its seed, so no
+episode seed per mirrored pair, which members record observation statistics, the frozen
+observation normaliser and the std of the Gaussian action noise of training rollouts
+(es-starter's MuJoCo configurations: 0.01; each member draws it from its own stream, seeded by
+its episode seed and member index). Evaluators regenerate every perturbation from its seed, so no
 perturbation or perturbed parameter vector is ever shipped. Members are numbered
 ``0..h-1`` for ``theta + sigma eps_i`` and ``h..2h-1`` for ``theta - sigma eps_i``; a pair shares
 its episode seed (common random numbers).
@@ -28,7 +30,7 @@ import numpy as np
 from scn.envs import make_env
 from scn.errors import ScnError
 from scn.policies import FlatLayout, make_policy, numpy_forward
-from scn.running_stats import standardize, stddev
+from scn.running_stats import floored_stddev, standardize
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,8 @@ class Task:
     obs_mean: np.ndarray  # [obs]
     obs_var: np.ndarray  # [obs]
     obs_clip: float
+    obs_min_var: float = 1e-2  # the normaliser's variance floor (es-starter's)
+    action_noise: float = 0.0  # std of the Gaussian noise on continuous actions
 
     @property
     def population(self) -> int:
@@ -69,7 +73,8 @@ def member_thetas(task: Task, members: np.ndarray) -> np.ndarray:
 
 
 class ObsNormalizer(NamedTuple):
-    """A generation's frozen observation normaliser, ``clip((obs - mean) / sqrt(var + 1e-8))``.
+    """A generation's frozen observation normaliser, ``clip((obs - mean) / sqrt(max(var,
+    min_var)))`` (es-starter's std floor, ``scn.running_stats.floored_stddev``).
 
     Frozen, because every member of a generation must see the same normalisation for their
     returns to be comparable; the statistics are updated between generations. Works on numpy and
@@ -81,15 +86,22 @@ class ObsNormalizer(NamedTuple):
     clip: Any
 
     @staticmethod
-    def of(mean, var, clip) -> ObsNormalizer:
-        return ObsNormalizer(mean, stddev(var), clip)
+    def of(mean, var, clip, min_var) -> ObsNormalizer:
+        return ObsNormalizer(mean, floored_stddev(var, min_var), clip)
 
     @staticmethod
     def of_task(task: Task) -> ObsNormalizer:
-        return ObsNormalizer.of(task.obs_mean, task.obs_var, task.obs_clip)
+        return ObsNormalizer.of(task.obs_mean, task.obs_var, task.obs_clip, task.obs_min_var)
 
     def __call__(self, obs):
         return standardize(obs, self.mean, self.std, self.clip)
+
+
+def action_noise_streams(task: Task, members: np.ndarray) -> list[np.random.Generator]:
+    """One generator per member for its action noise, seeded by (episode seed, member): a
+    member's noise does not depend on which runner plays it."""
+    h = len(task.noise_seeds)
+    return [np.random.default_rng([int(task.episode_seeds[m % h]), int(m)]) for m in members]
 
 
 @dataclass
@@ -145,6 +157,8 @@ class MemberRunner:
         returns, lengths = np.zeros(P), np.zeros(P, np.int64)
         active = np.ones(P, bool)
         normalize = ObsNormalizer.of_task(task)
+        noisy = task.action_noise > 0 and self.policy.action.kind != "discrete"
+        streams = action_noise_streams(task, members) if noisy else []
         while active.any():
             live = np.flatnonzero(active)
             if len(live) <= len(rows) // 2:  # drop finished members from the batched call
@@ -156,6 +170,9 @@ class MemberRunner:
             obs_sumsq += obs * obs * (record & active)[:, None]
             obs_n = normalize(obs[rows])
             out = forward(obs_n.astype(np.float32), (lengths[rows] * self.dt).astype(np.float32))
+            if noisy:
+                out = out + task.action_noise * np.stack(
+                    [streams[j].standard_normal(out.shape[1:]) for j in rows]).astype(np.float32)
             actions = dict(zip(rows.tolist(), self.policy.postprocess(out, np), strict=True))
             for j in live:
                 o, r, terminated, truncated, _ = self.envs[j].step(actions[j])

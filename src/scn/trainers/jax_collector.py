@@ -147,23 +147,29 @@ class JaxEvaluator:
         self.env = env = make_jax_env(env_id)
         self.policy = policy = make_policy(policy_spec, "es", *spaces(env))
         _, unravel = ravel(policy.init(jax.random.key(0)))
+        continuous = policy.action.kind != "discrete"
 
-        def act(theta, obs, t):
-            return policy.act(unravel(theta), obs[None], t[None])[0]
+        def act(theta, obs, t, key, noise_std):
+            out = policy.apply(unravel(theta), obs[None], t[None])[0]
+            if continuous:  # training rollouts' action noise, before the clip to the bounds
+                out = out + noise_std * jax.random.normal(key, out.shape)
+            return policy.postprocess(out, jnp)
 
         @jax.jit
-        def rollout(thetas, keys, record, mean, var, clip):
+        def rollout(thetas, keys, noise_keys, record, mean, var, clip, min_var, noise_std):
             """``thetas [M, n]``, ``keys [M]`` -> returns, lengths, obs count/sum/sumsq."""
             m = thetas.shape[0]
             state, obs = env.reset_batch(keys)
 
-            def step(c, _):
+            def step(c, t):
                 state, obs, alive, ret, length, cnt, s, sq = c
                 w = (alive & record).astype(jnp.float32)[:, None]
                 cnt, s, sq = cnt + w[:, 0], s + w * obs, sq + w * obs * obs
-                z = ObsNormalizer.of(mean, var, clip)(obs)
+                z = ObsNormalizer.of(mean, var, clip, min_var)(obs)
                 times = (state.t * env.dt).astype(jnp.float32)
-                a = jax.vmap(act)(thetas, z.astype(jnp.float32), times)
+                step_keys = jax.vmap(jax.random.fold_in, (0, None))(noise_keys, t)
+                a = jax.vmap(act, (0, 0, 0, 0, None))(thetas, z.astype(jnp.float32), times,
+                                                      step_keys, noise_std)
                 state, obs, reward, done, _ = env.step_batch(state, a)
                 ret = ret + reward * alive
                 length = length + alive
@@ -173,21 +179,24 @@ class JaxEvaluator:
             zeros = jnp.zeros((m, env.obs_size))
             c0 = (state, obs, jnp.ones(m, bool), jnp.zeros(m), jnp.zeros(m, jnp.int32),
                   jnp.zeros(m), zeros, zeros)
-            c, _ = jax.lax.scan(step, c0, None, length=env.max_steps)
+            c, _ = jax.lax.scan(step, c0, jnp.arange(env.max_steps))
             return c[3:]
 
         self._rollout = rollout
 
     def evaluate(self, task):
         h = len(task.noise_seeds)
-        thetas = member_thetas(task, np.arange(2 * h))
+        members = np.arange(2 * h)
+        thetas = member_thetas(task, members)
         seeds = np.concatenate([task.episode_seeds, task.episode_seeds])
         keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
+        # each member's noise stream: its episode key folded with its index (as on the host)
+        noise_keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray(members, jnp.uint32))
         ret, length, cnt, s, sq = jax.device_get(self._rollout(
-            jnp.asarray(thetas, jnp.float32), keys, jnp.asarray(task.record_obs),
+            jnp.asarray(thetas, jnp.float32), keys, noise_keys, jnp.asarray(task.record_obs),
             jnp.asarray(task.obs_mean, jnp.float32), jnp.asarray(task.obs_var, jnp.float32),
-            task.obs_clip))
-        return MemberResults(np.arange(2 * h), np.asarray(ret, np.float64),
+            task.obs_clip, task.obs_min_var, task.action_noise))
+        return MemberResults(members, np.asarray(ret, np.float64),
                              np.asarray(length, np.int64), np.asarray(cnt, np.int64),
                              np.asarray(s, np.float64), np.asarray(sq, np.float64))
 
