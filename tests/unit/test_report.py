@@ -383,3 +383,31 @@ def test_run_directory_being_created_is_not_read(tmp_path):
     (hidden / "config.json").write_text("{}")
     inv = load_inventory(root)
     assert [r.policy for r in inv.runs] == ["scn-16"] and not inv.skipped
+
+
+def test_es_runs_are_reported_for_the_population_and_for_the_unperturbed_policy(tmp_path):
+    """An ES run gives two rows: ``es`` (the population's episodes, the paper's metric) and
+    ``es-theta`` (the per-generation noise-free episode of theta; final = the summary's
+    10-episode evaluation), in the training table, SCN vs MLP and the learning curves."""
+    root = tmp_path / "runs"
+    for policy, pop, theta, final in (("scn-16", 3.0, 10.0, 12.5), ("mlp-64", 4.0, 8.0, 7.0)):
+        d = write_run(root, "EnvA-v0", policy, 1, [pop] * 40, algo="es")
+        with open(d / "progress.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["generation", "timesteps", "episodes", "theta_return"])
+            for g in range(1, 5):
+                w.writerow([g, g * 10 * EP_LEN, g * 10, theta + g])
+        summary = json.loads((d / "summary.json").read_text())
+        (d / "summary.json").write_text(json.dumps({**summary, "theta_eval": {"mean": final}}))
+    out = tmp_path / "out"
+    text = write_report(root, out, reps=50).read_text()
+    training = read_csv(out / "training.csv")
+    assert float(row(training, algo="es", policy="scn-16")["final_mean"]) == 3.0
+    theta = row(training, algo="es-theta", policy="scn-16")
+    assert float(theta["final_mean"]) == 12.5 and float(theta["average_mean"]) == 12.5
+    assert float(row(training, algo="es-theta", policy="mlp-64")["final_mean"]) == 7.0
+    vs = read_csv(out / "scn_vs_mlp.csv")
+    assert float(row(vs, algo="es")["final_improvement_percent"]) < 0  # SCN behind on pop
+    assert float(row(vs, algo="es-theta")["final_improvement_percent"]) > 0  # ahead on theta
+    assert (out / "curves_es-theta.png").is_file() and "paper-comparable" in text
+    assert "Incomplete" not in text and "Failed runs" not in text

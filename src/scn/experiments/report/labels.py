@@ -29,7 +29,7 @@ def ablation_mlp(scn_label: str, algo: str, labels: Iterable[str]) -> str:
     """
     same_width = scn_label.replace("scn", "mlp", 1)
     try:
-        fam = get_trainer(algo).policy_family
+        fam = get_trainer(algo.removesuffix("-theta")).policy_family
         target = parse_spec(scn_label, fam)
         for label in labels:
             if family(label) == "mlp" and prefix(label) == prefix(scn_label):

@@ -24,6 +24,8 @@ from scn.experiments import metrics
 from scn.experiments.report.manifest import apply_manifest
 
 MODULES = ("full", "linear", "nonlinear")
+THETA = "-theta"
+"""Suffix of the algo of an ES run's unperturbed-policy view (``es-theta``, see ``theta_view``)."""
 NOISES = ("none", "action", "obs")
 EVALS = "evals"
 
@@ -45,6 +47,8 @@ class Run:
     steps: np.ndarray  # [episodes] env step at which each episode ended
     returns: np.ndarray  # [episodes]
     reason: str = ""
+    final_value: float | None = None  # the final reward when measured apart (ES's theta_eval)
+    view_of: str | None = None  # the algo of the run this is a view of (``theta_view``)
 
     @property
     def key(self) -> Key:
@@ -52,6 +56,8 @@ class Run:
 
     @property
     def final(self) -> float:
+        if self.final_value is not None:
+            return self.final_value
         return metrics.final_reward(self.returns)
 
     @property
@@ -91,6 +97,10 @@ class Inventory:
 
     def finished(self) -> list[Run]:
         return [r for r in self.runs if r.status == "finished"]
+
+    def run_dirs(self) -> list[Run]:
+        """The runs as directories: without the views of ES runs (``theta_view``)."""
+        return [r for r in self.runs if r.view_of is None]
 
 
 def _rel(path: Path, root: Path) -> str:
@@ -173,6 +183,45 @@ def _load_run(d: Path, root: Path) -> Run:
                _reached(d, summary, status, steps), steps, rets, reason)
 
 
+def theta_view(run: Run, root: Path) -> Run | None:
+    """An ES run's unperturbed policy as a run of its own (algo ``es-theta``), or None.
+
+    ES reports two things: the population's episodes (``episodes.csv``; the paper's curves and
+    metrics count the training episodes, so this is the paper-comparable one) and the
+    unperturbed policy ``theta``, the one that is deployed: one noise-free episode per generation
+    (``progress.csv``'s ``theta_return``, at the generation's env-step count), and the final
+    evaluation in ``summary.json`` (``theta_eval``: 10 episodes, not counted in the budget),
+    which is this view's final reward; runs without it use the last 100 generations' episodes.
+    """
+    try:
+        rows = rundir.read_progress(root / run.rel)
+        points = [(int(float(r["timesteps"])), float(r["theta_return"])) for r in rows
+                  if r.get("theta_return") not in (None, "")]
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError):
+        return None
+    if not points:
+        return None
+    final = None
+    if run.status == "finished":
+        try:
+            final = float(rundir.read_summary(root / run.rel)["theta_eval"]["mean"])
+        except (ScnError, KeyError, TypeError, ValueError):
+            final = None
+    steps, rets = (np.asarray(x, np.float64) for x in zip(*points, strict=True))
+    return Run(run.rel, run.env_id, run.algo + THETA, run.policy, run.seed, run.total_timesteps,
+               run.status, run.timesteps, steps, rets, run.reason, final, view_of=run.algo)
+
+
+def _add_theta_views(inv: Inventory, root: Path) -> None:
+    """Append each ES run's ``theta_view``; the manifest's expected seeds carry over."""
+    views = [v for r in inv.runs if (v := theta_view(r, root)) is not None]
+    inv.runs.extend(views)
+    if inv.expected is not None:
+        for (env_id, algo, policy), n in list(inv.expected.items()):
+            if any(v.view_of == algo for v in views):
+                inv.expected[(env_id, algo + THETA, policy)] = n
+
+
 def _load_eval(path: Path, root: Path) -> Eval:
     """Read one evaluation JSON; raises ValueError with the reason it must be skipped."""
     try:
@@ -237,4 +286,5 @@ def load_inventory(runs_dir: Path, out_dir: Path | None = None) -> Inventory:
     if evals_dir.is_dir():
         _load_evals(inv, root, prune[1:])
     apply_manifest(inv, root)
+    _add_theta_views(inv, root)
     return inv

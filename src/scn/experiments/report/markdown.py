@@ -14,7 +14,7 @@ from typing import Any
 
 from scn.experiments import metrics
 from scn.experiments.report.labels import span
-from scn.experiments.report.load import Inventory
+from scn.experiments.report.load import THETA, Inventory
 from scn.experiments.report.rows import (
     AblationRow,
     AggregateRow,
@@ -47,7 +47,7 @@ def _md_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
 def header(inv: Inventory, runs_dir: Path) -> str:
     """The title and a line on what was found (and what the manifest expected)."""
     title = f"# SCN report: {inv.experiment}" if inv.experiment else "# SCN report"
-    finished = inv.finished()
+    finished = [r for r in inv.run_dirs() if r.status == "finished"]
     budget = span([r.timesteps for r in finished])
     return (title + f"\n\nRuns directory: `{runs_dir}`. {len(finished)} finished run(s)"
             + (f", {budget} env steps each" if budget else "")
@@ -57,6 +57,15 @@ def header(inv: Inventory, runs_dir: Path) -> str:
 
 
 # -- section 1 ----------------------------------------------------------------------------------
+ES_METRICS = (
+    "ES is reported twice. **es**: the population's training episodes (perturbed members, with "
+    "action noise), the paper-comparable metric: the paper's average episodic reward is the "
+    "mean over the learning curve's training episodes, which for ES are the population's, and "
+    "es-starter's headline curve (EpRewMean) is the population mean. **es-theta**: the "
+    "unperturbed policy, the one that is saved and deployed: its average is the mean of one "
+    "noise-free episode per generation, its final reward the 10-episode evaluation at the end "
+    "of the run (not counted in the budget). The two can rank policies differently.\n\n")
+
 def _seeds_cell(row: TrainingRow) -> str:
     if row.expected is None:
         return str(row.seeds)
@@ -76,7 +85,8 @@ def section_training(rows: list[TrainingRow]) -> str:
             "final reward (mean return of the last 100 training episodes) and the average "
             "episodic reward (mean over all training episodes). *timesteps run* is the env-step "
             "budget the finished runs actually ran. *params*: policy network parameters "
-            "(Gaussian log-std excluded). Table: `training.csv`.\n\n" + body)
+            "(Gaussian log-std excluded). Table: `training.csv`.\n\n"
+            + (ES_METRICS if any(r.algo.endswith(THETA) for r in rows) else "") + body)
     if any(not r.complete for r in rows):
         text += ("\n\n\\* fewer finished seeds than the manifest expects: these means average "
                  "fewer seeds; see *Missing / incomplete / skipped*.")
@@ -132,7 +142,8 @@ def section_curves(algos: list[str]) -> str:
             f"by the env step at which they ended ({CURVE_BINS} bins; an empty bin holds the "
             "previous value); line = mean over seeds, band = ± 1 sample std over seeds. "
             + ("For ES the episodes are the population members' episodes, at the env-step "
-               "count of their generation. " if "es" in algos else "")
+               "count of their generation; for es-theta, the unperturbed policy's noise-free "
+               "episode of each generation. " if "es" in algos else "")
             + "Data: `curves_<algo>.csv`.\n")
     for algo in algos:
         text += f"\n### {algo}\n\n![learning curves, {algo}](curves_{algo}.png)\n"
@@ -228,14 +239,14 @@ def _runs_parts(inv: Inventory) -> list[str]:
             ["env", "algo", "policy", "seed", "path", "note"],
             [(m["env_id"], m["algo"], m["policy"], m["seed"], f"`{m['path']}`", m["note"])
              for m in sorted(inv.missing, key=lambda m: m["path"])]))
-    incomplete = [r for r in inv.runs if r.status == "incomplete"]
+    incomplete = [r for r in inv.run_dirs() if r.status == "incomplete"]
     if incomplete:
         parts.append("### Incomplete runs (no summary.json; excluded from the tables)\n\n" +
                      _md_table(["env", "algo", "policy", "seed", "path", "timesteps reached"],
                                [(r.env_id, r.algo, r.policy, r.seed, f"`{r.rel}`",
                                  f"{r.timesteps:,} / {_budget(r.total_timesteps)}")
                                 for r in incomplete]))
-    failed = [r for r in inv.runs if r.status == "failed"]
+    failed = [r for r in inv.run_dirs() if r.status == "failed"]
     if failed:
         parts.append("### Failed runs (excluded from the tables)\n\n" + _md_table(
             ["env", "algo", "policy", "seed", "path", "reason"],
