@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import jax
 import numpy as np
 import pytest
 from flax import serialization
@@ -259,3 +260,22 @@ def test_envpool_backend_trains_and_resumes(tmp_path):
     summary = train(spec, SMALL, str(out), resume=True)  # episodes in progress restart
     assert summary.timesteps == 1024 and summary.episodes > 0
     assert len(progress_rows(out)) == 4
+
+
+def test_bootstrap_truncation_trains_differently_and_is_refused_on_jax_envs(tmp_path):
+    """Pendulum's episodes all end by its 200-step time limit: bootstrapping there changes the
+    value targets, hence the run; JAX-native envs cannot give the final observation."""
+    run = RunSpec("Pendulum-v1", "scn-16", 3, 1024)
+    base = dict(num_steps=512, num_minibatches=4, update_epochs=2)
+    train(run, PPOConfig(**base), str(tmp_path / "off"))
+    train(run, PPOConfig(**base, bootstrap_truncation=True), str(tmp_path / "on"))
+    cfg = json.loads((tmp_path / "on" / "config.json").read_text())
+    assert cfg["ppo"]["bootstrap_truncation"] is True
+    params = [read_policy_file(tmp_path / d / "policy.scn")[1] for d in ("off", "on")]
+    leaves = [np.concatenate([np.ravel(x) for x in jax.tree.leaves(p)]) for p in params]
+    assert not np.array_equal(*leaves)
+    with pytest.raises(ScnError, match="bootstrap_truncation needs the final observation"):
+        train(RunSpec("scn/Merge-v0", "scn-16", 1, 2048, backend="jax"),
+              PPOConfig(num_envs=8, num_steps=256, bootstrap_truncation=True),
+              str(tmp_path / "jax"))
+    assert not (tmp_path / "jax").exists()

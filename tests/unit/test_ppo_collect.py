@@ -76,3 +76,51 @@ def test_rollout_actions_come_from_the_recorded_observations(env_id, spec, num_e
     if env_id.startswith("ScnTest"):  # 7-step episodes, reward = action (not normalised)
         assert [t for t, _ in finished] == [t for t in range(6, steps, 7) for _ in range(num_envs)]
         np.testing.assert_array_equal(batch.rewards, batch.actions)
+
+
+class Cut(gym.Env):
+    """Observation = the step count; episodes end at step 5, by termination when the episode
+    started with an even seed draw, else by a time limit (truncation)."""
+
+    observation_space = gym.spaces.Box(-1e3, 1e3, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.terminates = 0, bool(self.np_random.integers(2))
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        end = self.t == 5
+        return (np.full(1, self.t, np.float32), 1.0, end and self.terminates,
+                end and not self.terminates, {})
+
+
+gym.register("ScnTest/Cut-v0", entry_point=Cut)
+
+
+def test_bootstrap_truncation_records_the_final_observation_of_truncated_episodes_only():
+    """SB3's time-limit bootstrap needs each truncated episode's last observation (before the
+    reset) at the step it ended; terminated episodes get none; the flag off records nothing."""
+    num_envs, steps = 3, 23
+    envs = make_host_envs("ScnTest/Cut-v0", num_envs, seed=0)
+    policy = make_policy("linear", "ppo", envs.observation_space, envs.action_space)
+    params = policy.init(jax.random.key(0))
+    cfg = PPOConfig(norm_obs=False, norm_reward=False, bootstrap_truncation=True)
+    agent = HostAgent(policy, cfg, num_envs, seed=1)
+    agent.set_params(params)
+    batch, _, finished = collect(envs, agent, agent.observe(envs.reset()), steps)
+    assert batch.truncated.shape == (steps, num_envs)
+    cut = {(t, ep.env_index) for t, ep in finished if ep.truncated}
+    ended = {(t, ep.env_index) for t, ep in finished}
+    assert cut and cut != ended  # both kinds of ending happened
+    assert {tuple(x) for x in np.argwhere(batch.truncated)} == cut
+    for t, i in ended:
+        assert batch.dones[t, i] == 1  # still an episode boundary for GAE
+        assert batch.final_obs[t, i, 0] == (5.0 if (t, i) in cut else 0.0)
+    off = HostAgent(policy, PPOConfig(norm_obs=False, norm_reward=False), num_envs, seed=1)
+    off.set_params(params)
+    envs2 = make_host_envs("ScnTest/Cut-v0", num_envs, seed=0)
+    plain, _, _ = collect(envs2, off, off.observe(envs2.reset()), steps)
+    assert plain.truncated is None and plain.final_obs is None

@@ -35,11 +35,14 @@ BACKENDS = ("gymnasium", "envpool", "jax")
 
 @dataclass(frozen=True)
 class Episode:
-    """A finished training episode."""
+    """A finished training episode; ``final_obs`` is its last observation (before the reset)
+    where it was cut by a time limit rather than terminated (``truncated``)."""
 
     env_index: int
     ret: float
     length: int
+    truncated: bool = False
+    final_obs: np.ndarray | None = None
 
 
 class HostEnvs(ABC):
@@ -126,7 +129,9 @@ class GymnasiumEnvs(HostEnvs):
             rewards[i] = r
             dones[i] = done = terminated or truncated
             if done:
-                episodes.append(Episode(i, float(self._returns[i]), self._lengths[i]))
+                cut = bool(truncated and not terminated)
+                episodes.append(Episode(i, float(self._returns[i]), self._lengths[i], cut,
+                                        np.array(o) if cut else None))
                 o = self._reset_one(i)
             obs[i] = o
         return obs, rewards, dones, episodes
@@ -186,7 +191,9 @@ class EnvpoolEnvs(HostEnvs):
         dones = terminated | truncated
         self._returns += rewards
         self._lengths += 1
-        episodes = [Episode(int(i), float(self._returns[i]), int(self._lengths[i]))
+        cut = truncated & ~terminated
+        episodes = [Episode(int(i), float(self._returns[i]), int(self._lengths[i]), bool(cut[i]),
+                            np.array(obs[i]) if cut[i] else None)
                     for i in np.flatnonzero(dones)]
         if episodes:
             # envpool resets on the *next* step; reset now so the returned obs starts the new

@@ -85,6 +85,11 @@ class PPOConfig:
     """Clip normalised observations to +-clip_obs."""
     clip_reward: float = 10.0
     """Clip scaled rewards to +-clip_reward."""
+    bootstrap_truncation: bool = False
+    """Bootstrap the value where an episode is cut by a time limit: its last reward gets
+    ``gamma * V(final observation)``, as Stable-Baselines3 and today's CleanRL do. Off by
+    default: Baselines (and the paper's runs) treat truncation as termination. Host backends
+    only (the JAX-native envs do not expose the final observation of a reset episode)."""
 
     @property
     def batch_size(self) -> int:
@@ -184,7 +189,11 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
         values = critic.apply(v_params, batch.obs)
         last_value = critic.apply(v_params, batch.last_obs)
         logp = policy.dist(pi_params, batch.obs, batch.times).log_prob(batch.actions)
-        advantages, returns = gae(batch.rewards, values, batch.dones, last_value, cfg.gamma,
+        rewards = batch.rewards
+        if batch.final_obs is not None:  # bootstrap_truncation: r_t += gamma V(s_final)
+            rewards = rewards + cfg.gamma * batch.truncated * critic.apply(v_params,
+                                                                           batch.final_obs)
+        advantages, returns = gae(rewards, values, batch.dones, last_value, cfg.gamma,
                                   cfg.gae_lambda)
         flat = lambda x: x.reshape(cfg.batch_size, *x.shape[2:])  # noqa: E731
         data = {"obs": flat(batch.obs), "times": flat(batch.times),
@@ -311,14 +320,24 @@ def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int)
         r.times[0] = envs.episode_time()
     agent.act(0, r)
     finished = []
+    bootstrap = agent.cfg.bootstrap_truncation
+    if bootstrap:
+        truncated = np.zeros((num_steps, envs.num_envs), np.float32)
+        final_obs = np.zeros_like(r.obs[:-1])
     for t in range(num_steps):
         obs, reward, done, episodes = envs.step(r.env_actions[t])
         if needs_time:
             r.times[t + 1] = envs.episode_time()
+        if bootstrap:  # before agent.step: normalised with the statistics of step t, as SB3
+            for ep in episodes:
+                if ep.truncated:
+                    truncated[t, ep.env_index] = 1.0
+                    final_obs[t, ep.env_index] = agent.normalize(ep.final_obs[None])[0]
         agent.step(t, r, obs, reward, done)
         if episodes:
             finished.extend((t, ep) for ep in episodes)
-    batch = Batch(r.obs[:-1], r.times[:-1], r.actions, r.rewards, r.dones, r.obs[-1])
+    batch = Batch(r.obs[:-1], r.times[:-1], r.actions, r.rewards, r.dones, r.obs[-1],
+                  *((truncated, final_obs) if bootstrap else ()))
     return batch, r.obs[-1], finished
 
 
@@ -367,6 +386,10 @@ def make_collector(run: RunSpec, cfg: PPOConfig) -> tuple[Collector, Policy]:
 
     if run.backend == "jax":
         check_env_id(run.env_id)
+        if cfg.bootstrap_truncation:
+            raise ScnError("PPOConfig.bootstrap_truncation needs the final observation of each "
+                           "truncated episode, which JAX-native envs do not expose: use a host "
+                           "backend (gymnasium, envpool) or leave it off")
         if not is_jax_env(run.env_id):
             from scn.envs import jax_env_ids
 

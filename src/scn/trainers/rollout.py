@@ -36,6 +36,10 @@ class Batch(NamedTuple):
     rewards: jax.Array
     dones: jax.Array
     last_obs: jax.Array  # [N, *obs], the observation after the last step
+    # PPOConfig.bootstrap_truncation only (else None): 1 where the step ended its episode by a
+    # time limit, and that episode's normalised final observation (0 elsewhere)
+    truncated: jax.Array | None = None  # [T, N]
+    final_obs: jax.Array | None = None  # [T, N, *obs]
 
 
 # (step index t within the rollout, raw return, length) of an episode that ended at step t
