@@ -479,14 +479,23 @@ def print_plan(sweep, out: str, as_json: bool) -> None:
         print(f"{e.output}: {e.kind} of {', '.join(c.run_dir for c in e.sources)}")
 
 
-def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None):
+def check_archive(archive: str | None) -> None:
+    """``--archive`` must name an existing results archive (``scn archive`` writes one)."""
+    if archive is not None and not Path(archive).is_dir():
+        raise ScnError(f"--archive {archive} is not a directory: give a results archive written "
+                       "by scn archive RUNS_DIR DEST")
+
+
+def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
+               archive: str | None = None):
     from scn.experiments.sweep import make_executor, run_sweep
 
     ex = make_executor(executor, workers, ray_address)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
-          f"{out} ({executor} executor, {ex.slots} at a time)", flush=True)
+          f"{out} ({executor} executor, {ex.slots} at a time)"
+          + (f"; cells in the archive {archive} are skipped" if archive else ""), flush=True)
     with os_errors_in(f"the runs directory {out}"):
-        return run_sweep(sweep, out, ex)
+        return run_sweep(sweep, out, ex, archive=archive)
 
 
 @dataclass(frozen=True)
@@ -523,6 +532,8 @@ class SweepOptions:
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / generations."""
+    archive: str | None = None
+    """A results archive (scn archive): skip the cells it holds finished with these settings."""
     dry_run: bool = False
     """Print the planned runs and their full configs; train nothing."""
     json: bool = False
@@ -545,9 +556,10 @@ class SweepOptions:
         if self.dry_run:
             print_plan(sweep, self.out, self.json)
             return
+        check_archive(self.archive)
         check_envs(sweep)
         _run_sweep(sweep, self.out, self.executor, self.workers,
-                   self.ray_address).raise_for_failures()
+                   self.ray_address, self.archive).raise_for_failures()
 
 
 @dataclass(frozen=True)
@@ -602,6 +614,8 @@ class ExperimentRunOptions:
     """Write the report to OUT/report/ at the end."""
     checkpoint_every: int | None = None
     """Checkpoint every N iterations / generations (default: the set's, 10)."""
+    archive: str | None = None
+    """A results archive (scn archive): skip the cells it holds finished with these settings."""
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, get_set
@@ -618,8 +632,10 @@ class ExperimentRunOptions:
         if self.dry_run:
             print_plan(sweep, out, self.json)
             return
+        check_archive(self.archive)
         check_envs(sweep, experiment.needs)
-        result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address)
+        result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address,
+                            self.archive)
         if self.report:  # of whatever finished, also when some runs failed
             if _report_available():
                 from scn.experiments.report import write_report
@@ -674,6 +690,7 @@ def commands() -> Any:
         | Annotated[sweep, tyro.conf.subcommand("sweep")]  # type: ignore
         | Annotated[experiment, tyro.conf.subcommand("experiment")]  # type: ignore
         | Annotated[ReportCmd, tyro.conf.subcommand("report")]
+        | Annotated[ArchiveCmd, tyro.conf.subcommand("archive")]
         | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
         | Annotated[RenderCmd, tyro.conf.subcommand("render")]
     )
@@ -698,6 +715,29 @@ class ReportCmd:
         with os_errors_in(f"writing the report to {out}"):
             path = write_report(Path(self.runs_dir), out, require_runs=True)
         print(f"report: {path}")
+
+
+@dataclass(frozen=True)
+class ArchiveCmd:
+    """Add the finished runs of a runs directory to a results archive (compact, for git).
+
+    Per run: config.json, summary.json, policy.scn and the episode and progress logs gzipped;
+    with the evaluations and the sweep manifest. scn report reads an archive like a runs
+    directory; scn sweep / experiment run --archive DEST skip the cells it holds. A run already
+    archived with other contents is refused (nothing is written).
+    """
+
+    runs_dir: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUNS_DIR")]
+    """A runs directory, e.g. runs/scn-vs-mlp."""
+    dest: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="DEST")]
+    """The archive folder, e.g. results/scn-vs-mlp (created)."""
+
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        from scn.experiments.archive import archive_runs
+
+        with os_errors_in(f"archiving into {self.dest}"):
+            result = archive_runs(self.runs_dir, self.dest)
+        print(result.summary_line(Path(self.dest)))
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ Every module that reads runs does it through the readers at the end of this modu
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import math
@@ -391,6 +392,27 @@ def read_summary(run_dir: str | os.PathLike) -> dict[str, Any] | None:
         raise ScnError(f"{path} is corrupt ({type(e).__name__}: {e})") from e
 
 
+ARCHIVED = ".gz"
+"""Suffix of the compressed logs of an archived run (``episodes.csv.gz``, ``progress.csv.gz``,
+written by ``scn archive``); every reader here takes either form."""
+
+
+def log_file(run_dir: str | os.PathLike, name: str) -> Path | None:
+    """The path of the log ``name`` of a run directory, plain or archived (``name.gz``)."""
+    for path in (Path(run_dir) / name, Path(run_dir) / (name + ARCHIVED)):
+        if path.is_file():
+            return path
+    return None
+
+
+def _read_text(path: Path) -> str:
+    if path.name.endswith(ARCHIVED):
+        with gzip.open(path, "rt", newline="") as f:
+            return f.read()
+    with open(path, newline="") as f:
+        return f.read()
+
+
 def read_episodes(run_dir: str | os.PathLike, tolerate_torn_tail: bool = False
                   ) -> tuple[np.ndarray, np.ndarray]:
     """``episodes.csv`` as ``(steps [E], returns [E])``; empty arrays when there is none.
@@ -398,11 +420,10 @@ def read_episodes(run_dir: str | os.PathLike, tolerate_torn_tail: bool = False
     ``tolerate_torn_tail``: drop a malformed last line (a run killed while appending) instead of
     raising. Raises ValueError for any other malformed content.
     """
-    path = Path(run_dir) / EPISODES
-    if not path.is_file():
+    path = log_file(run_dir, EPISODES)
+    if path is None:
         return np.zeros(0), np.zeros(0)
-    with open(path, newline="") as f:
-        reader = csv.reader(io.StringIO(f.read()))
+    reader = csv.reader(io.StringIO(_read_text(path)))
     header = next(reader, None)
     if header is None or "timesteps" not in header or "return" not in header:
         raise ValueError(f"{EPISODES} header {header!r} lacks timesteps,return")
@@ -428,11 +449,10 @@ def read_episodes(run_dir: str | os.PathLike, tolerate_torn_tail: bool = False
 
 def read_progress(run_dir: str | os.PathLike) -> list[dict[str, str]]:
     """``progress.csv`` rows as string dicts (empty when there is none)."""
-    path = Path(run_dir) / PROGRESS
-    if not path.is_file():
+    path = log_file(run_dir, PROGRESS)
+    if path is None:
         return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    return list(csv.DictReader(io.StringIO(_read_text(path))))
 
 
 def last_progress_timesteps(run_dir: str | os.PathLike) -> int | None:

@@ -176,7 +176,7 @@ def _load_run(d: Path, root: Path) -> Run:
     env_id, algo, policy, seed, total = _read_config(d)
     summary = _read_summary(d)
     status, reason = _status(summary)
-    if not (d / rundir.EPISODES).is_file() and status == "finished":
+    if rundir.log_file(d, rundir.EPISODES) is None and status == "finished":
         raise ValueError(f"finished ({rundir.SUMMARY}) but has no {rundir.EPISODES}")
     steps, rets = _read_episodes(d, tolerate_torn_tail=summary is None)
     return Run(_rel(d, root), env_id, algo, policy, seed, total, status,

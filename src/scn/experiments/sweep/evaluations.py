@@ -21,12 +21,13 @@ from scn.rundir import SUMMARY
 Echo = Callable[[str], None]
 
 
-def evaluate_one(ev: Evaluation, root: Path, cache: dict[str, Any] | None = None
-                 ) -> dict[str, Any]:
+def evaluate_one(ev: Evaluation, root: Path, cache: dict[str, Any] | None = None,
+                 archive: Path | None = None) -> dict[str, Any]:
     """Run one evaluation and return its JSON document (not written).
 
     ``cache`` maps run directories to loaded policies, so that a run read by several evaluations
-    (every noise level of the robustness set) is loaded once.
+    (every noise level of the robustness set) is loaded once. A source run that is not finished
+    under ``root`` is read from ``archive``.
     """
     from scn.evaluate import evaluate, load_run
     from scn.policies import pseudo_scn
@@ -35,7 +36,7 @@ def evaluate_one(ev: Evaluation, root: Path, cache: dict[str, Any] | None = None
 
     def policy_of(cell: Cell):
         if cell.run_dir not in cache:
-            cache[cell.run_dir] = load_run(root / cell.run_dir)[0]
+            cache[cell.run_dir] = load_run(source_dir(cell, root, archive))[0]
         return cache[cell.run_dir]
 
     if ev.kind == "run":
@@ -62,20 +63,30 @@ class EvaluationCounts:
     failed: list[tuple[str, str]] = field(default_factory=list)  # (output, why)
 
 
-def run_evaluations(sweep: Sweep, root: Path, echo: Echo) -> EvaluationCounts:
-    """Write every missing evaluation whose runs have finished; a failure is counted, not raised."""
+def source_dir(cell: Cell, root: Path, archive: Path | None) -> Path:
+    """Where a finished source run is: under ``root``, else in ``archive`` (if it is there)."""
+    if archive is not None and not (root / cell.run_dir / SUMMARY).is_file() \
+            and (archive / cell.run_dir / SUMMARY).is_file():
+        return archive / cell.run_dir
+    return root / cell.run_dir
+
+
+def run_evaluations(sweep: Sweep, root: Path, echo: Echo,
+                    archive: Path | None = None) -> EvaluationCounts:
+    """Write every missing evaluation whose runs have finished; a failure is counted, not raised.
+    Evaluations held by ``archive`` are skipped; source runs may be read from it."""
     counts = EvaluationCounts()
     cache: dict[str, Any] = {}
     for ev in sweep.evaluations:
         out = root / ev.output
-        if out.exists():
+        if out.exists() or (archive is not None and (archive / ev.output).exists()):
             counts.skipped += 1
             continue
-        if not all((root / c.run_dir / SUMMARY).is_file() for c in ev.sources):
+        if not all((source_dir(c, root, archive) / SUMMARY).is_file() for c in ev.sources):
             counts.waiting += 1
             continue
         try:
-            doc = evaluate_one(ev, root, cache)
+            doc = evaluate_one(ev, root, cache, archive)
         except ScnError as e:
             counts.failed.append((ev.output, str(e)))
             echo(f"eval failed   {ev.output}: {e}")

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from scn.errors import ScnError
+from scn.experiments.archive import archived_run
 from scn.experiments.sweep.evaluations import Echo, run_evaluations
 from scn.experiments.sweep.executors import Executor, Job, Outcome
 from scn.experiments.sweep.grid import Cell, Sweep
@@ -89,8 +90,10 @@ class Scheduler:
     what the manifest records per run directory. One line per run goes to ``echo``.
     """
 
-    def __init__(self, sweep: Sweep, root: Path, executor: Executor, echo: Echo = _echo):
+    def __init__(self, sweep: Sweep, root: Path, executor: Executor, echo: Echo = _echo,
+                 archive: Path | None = None):
         self.sweep, self.root, self.executor, self.echo = sweep, root, executor, echo
+        self.archive = archive  # a results archive (scn archive): its finished cells are skipped
         self.result = SweepResult(runs=len(sweep.cells))
         self.status: dict[str, dict[str, str]] = {}
         self.pending: deque[tuple[int, Cell]] = deque(enumerate(sweep.cells, 1))
@@ -107,6 +110,11 @@ class Scheduler:
     def launch(self, index: int, cell: Cell) -> Job | None:
         """Lock, plan and submit one cell; None when it needs no training (or may not have it)."""
         path = self.root / cell.run_dir
+        if (self.archive is not None and not path.exists()
+                and archived_run(self.archive, cell.run_dir, cell.expected_config())):
+            self.result.skipped += 1
+            self.report(index, "skipped", cell, f"(in the archive {self.archive})")
+            return None
         lock_path = path.with_name(path.name + ".lock")
         lock = RunLock.acquire(lock_path)
         if lock is None:
@@ -173,8 +181,11 @@ class Scheduler:
 
 
 def run_sweep(sweep: Sweep, runs_dir: str | os.PathLike, executor: Executor,
-              echo: Echo = _echo) -> SweepResult:
+              echo: Echo = _echo, archive: str | os.PathLike | None = None) -> SweepResult:
     """Train every cell not yet finished, then write every missing evaluation.
+
+    ``archive``: a results archive (``scn archive``); cells finished there with the same
+    settings are skipped, and so are evaluations it holds (the others read its runs).
 
     Prints one line per run as it ends and a final count; returns the counts (the caller decides
     whether failures are an error: ``SweepResult.raise_for_failures``). Closes ``executor``. The
@@ -190,9 +201,10 @@ def run_sweep(sweep: Sweep, runs_dir: str | os.PathLike, executor: Executor,
     root.mkdir(parents=True, exist_ok=True)
     RunLock.remove_stale(root)
     write_manifest(sweep, root)
-    scheduler = Scheduler(sweep, root, executor, echo)
+    archive = None if archive is None else Path(archive).absolute()
+    scheduler = Scheduler(sweep, root, executor, echo, archive)
     result = scheduler.run()
-    evals = run_evaluations(sweep, root, echo)
+    evals = run_evaluations(sweep, root, echo, archive)
     result.evals_written, result.evals_skipped = evals.written, evals.skipped
     result.evals_waiting, result.evals_failed = evals.waiting, evals.failed
     status = dict(scheduler.status)
