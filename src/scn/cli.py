@@ -616,6 +616,9 @@ class ExperimentRunOptions:
     """Checkpoint every N iterations / generations (default: the set's, 10)."""
     archive: str | None = None
     """A results archive (scn archive): skip the cells it holds finished with these settings."""
+    reference: str | None = None
+    """A results archive whose runs of the same cells the report shows apart, labelled
+    (default: the committed archive results/NAME, when the working directory has it)."""
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, get_set
@@ -640,8 +643,10 @@ class ExperimentRunOptions:
             if _report_available():
                 from scn.experiments.report import write_report
 
+                reference = Path(self.reference or f"results/{self.name}")
                 try:
-                    print(f"report: {write_report(Path(out), Path(out) / 'report')}")
+                    path = write_report(Path(out), Path(out) / "report", reference=reference)
+                    print(f"report: {path}")
                 except ScnError as e:  # e.g. a missing extra: the runs are still all there
                     print(f"scn: warning: report not written: {e} (scn report {out} writes it "
                           "later)", file=sys.stderr)
@@ -704,8 +709,13 @@ class ReportCmd:
     """A runs directory, e.g. runs/scn-vs-mlp."""
     out: str | None = None
     """Output directory (default RUNS_DIR/report)."""
+    reference: str | None = None
+    """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        if self.reference is not None and not Path(self.reference).is_dir():
+            raise ScnError(f"--reference {self.reference} is not a directory: give a results "
+                           "archive written by scn archive")
         if not _report_available():
             raise ScnError("scn report needs scn.experiments.report, which this version of scn "
                            "does not have")
@@ -713,7 +723,9 @@ class ReportCmd:
 
         out = Path(self.out) if self.out is not None else Path(self.runs_dir) / "report"
         with os_errors_in(f"writing the report to {out}"):
-            path = write_report(Path(self.runs_dir), out, require_runs=True)
+            path = write_report(Path(self.runs_dir), out, require_runs=True,
+                                reference=None if self.reference is None else
+                                Path(self.reference))
         print(f"report: {path}")
 
 

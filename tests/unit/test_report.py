@@ -411,3 +411,22 @@ def test_es_runs_are_reported_for_the_population_and_for_the_unperturbed_policy(
     assert float(row(vs, algo="es-theta")["final_improvement_percent"]) > 0  # ahead on theta
     assert (out / "curves_es-theta.png").is_file() and "paper-comparable" in text
     assert "Incomplete" not in text and "Failed runs" not in text
+
+
+def test_reference_archive_is_shown_apart_for_the_same_cells_only(tmp_path):
+    """A quick run's report shows the archived full-budget numbers of the same cells, labelled
+    as not its own; cells the run did not train are left out."""
+    runs, ref = tmp_path / "runs", tmp_path / "results"
+    write_run(runs, "EnvA-v0", "scn-16", 1, [1.0] * 20)
+    for seed in (1, 2):
+        write_run(ref, "EnvA-v0", "scn-16", seed, [100.0 * seed] * 120)
+        write_run(ref, "EnvB-v0", "scn-16", seed, [5.0] * 120)  # not in this run
+    out = tmp_path / "out"
+    text = write_report(runs, out, reps=50, reference=ref).read_text()
+    assert "## 1b. Reference" in text and "Not this run's numbers" in text
+    rows = read_csv(out / "reference.csv")
+    assert [(r["env_id"], r["seeds"]) for r in rows] == [("EnvA-v0", "2")]
+    assert float(rows[0]["final_mean"]) == 150.0
+    assert float(row(read_csv(out / "training.csv"), policy="scn-16")["final_mean"]) == 1.0
+    plain = write_report(runs, tmp_path / "plain", reps=50, reference=tmp_path / "none")
+    assert "1b. Reference" not in plain.read_text()

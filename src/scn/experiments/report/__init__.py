@@ -58,7 +58,8 @@ __all__ = [
 ]
 
 # output files this package owns; stale ones from an earlier report are removed first
-_OUTPUTS = re.compile(r"(report\.md|training\.csv|scn_vs_mlp\.csv|curves_[\w.-]+\.(png|csv)|"
+_OUTPUTS = re.compile(r"(report\.md|training\.csv|reference\.csv|scn_vs_mlp\.csv|"
+                      r"curves_[\w.-]+\.(png|csv)|"
                       r"robustness\.(csv|png)|ablation\.(csv|png)|learned_structure\.csv|"
                       r"aggregates\.csv)")
 
@@ -71,6 +72,8 @@ class _Data:
     training: list[TrainingRow]
     reps: int
     seed: int
+    reference: list[TrainingRow]  # the same cells in a results archive (``write_report``)
+    reference_dir: Path | None
 
 
 _Plot = Callable[[list, figures.Colours, Path], None]  # rows, colours, PNG path
@@ -116,9 +119,18 @@ def _curves(data: _Data) -> _Section | None:
                      for algo, rows in curves.items()])
 
 
+def _reference(data: _Data) -> _Section | None:
+    """The same cells in a results archive (``write_report``'s ``reference``)."""
+    if not data.reference:
+        return None
+    return _Section(markdown.section_reference(data.reference, data.reference_dir),
+                    [_Table("reference", data.reference)])
+
+
 # report.md's sections 1 to 7, in order; section 8 (what was left out) is always there
 _SECTIONS: tuple[_Builder, ...] = (
     _single("training", lambda d: d.training, markdown.section_training),
+    _reference,
     _single("scn_vs_mlp", lambda d: scn_vs_mlp_rows(d.training), markdown.section_scn_vs_mlp),
     _curves,
     _single("robustness", lambda d: robustness_rows(d.inv), markdown.section_robustness,
@@ -164,8 +176,18 @@ def _nothing_to_report(inv: Inventory, runs_dir: Path) -> str:
             + ": give the runs directory of a sweep or an experiment set (e.g. runs/scn-vs-mlp)")
 
 
+def reference_rows(reference: Path | None, keys: set) -> list[TrainingRow]:
+    """The training rows of a results archive for the keys (env, algo, policy) given."""
+    if reference is None or not Path(reference).is_dir():
+        return []
+    ref = load_inventory(Path(reference))
+    return [r for r in training_rows(ref, {}) if (r.env_id, r.algo, r.policy) in keys
+            and r.seeds > 0]
+
+
 def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
-                 seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False) -> Path:
+                 seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False,
+                 reference: Path | None = None) -> Path:
     """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
 
     Args:
@@ -176,6 +198,9 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
         seed: bootstrap seed.
         require_runs: refuse a runs directory with no run and no evaluation in it (writing
             nothing) instead of reporting zero runs.
+        reference: a results archive (``scn archive``): its finished runs of the same cells
+            are shown in a section of their own, labelled as such (e.g. the paper-budget
+            numbers beside a quick run's).
 
     Raises:
         ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, matplotlib /
@@ -191,7 +216,8 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
     params = param_counts(inv.runs, keys, runs_dir) if keys else {}
     colours = figures.colours([r.policy for r in inv.runs] + [e.policy for e in inv.evals]
                               + [k[2] for k in keys])
-    data = _Data(inv, training_rows(inv, params), reps, seed)
+    data = _Data(inv, training_rows(inv, params), reps, seed,
+                 reference_rows(reference, {r.key for r in inv.finished()}), reference)
     texts = [markdown.header(inv, runs_dir)]
     for build in _SECTIONS:
         section = build(data)

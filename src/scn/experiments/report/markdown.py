@@ -93,6 +93,20 @@ def section_training(rows: list[TrainingRow]) -> str:
     return text
 
 
+def section_reference(rows: list[TrainingRow], where: Path | None) -> str:
+    """The same cells from a results archive, clearly apart from this run's numbers."""
+    body = _md_table(
+        ["env", "algo", "policy", "seeds", "timesteps run", "final reward", "average reward"],
+        [(r.env_id, r.algo, r.policy, f"{r.seeds} ({r.seed_ids})",
+          span([v for v in (r.timesteps_min, r.timesteps_max) if v is not None]) or "-",
+          _pm(r.final_mean, r.final_std), _pm(r.average_mean, r.average_std)) for r in rows])
+    return (f"## 1b. Reference: the same cells in the results archive `{where}`\n\n"
+            "**Not this run's numbers**: finished runs of the same env, algo and policy from "
+            "the committed results archive (`scn archive`), at the budget and seeds listed, "
+            "for comparison with the runs above (a shorter budget ends lower). Table: "
+            "`reference.csv`.\n\n" + body)
+
+
 # -- section 2 ----------------------------------------------------------------------------------
 def _bold_pair(a: float, b: float) -> tuple[str, str]:
     sa, sb = _num(a), _num(b)
