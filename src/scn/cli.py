@@ -479,10 +479,11 @@ def print_plan(sweep, out: str, as_json: bool) -> None:
         print(f"{e.output}: {e.kind} of {', '.join(c.run_dir for c in e.sources)}")
 
 
-def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None):
+def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
+               ray_files: str | None = None):
     from scn.experiments.sweep import make_executor, run_sweep
 
-    ex = make_executor(executor, workers, ray_address)
+    ex = make_executor(executor, workers, ray_address, ray_files)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)", flush=True)
     with os_errors_in(f"the runs directory {out}"):
@@ -521,6 +522,9 @@ class SweepOptions:
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    ray_files: Literal["auto", "ship", "shared"] | None = None
+    """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
+    come back through Ray; auto (default): each node checks."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / generations."""
     dry_run: bool = False
@@ -546,8 +550,8 @@ class SweepOptions:
             print_plan(sweep, self.out, self.json)
             return
         check_envs(sweep)
-        _run_sweep(sweep, self.out, self.executor, self.workers,
-                   self.ray_address).raise_for_failures()
+        _run_sweep(sweep, self.out, self.executor, self.workers, self.ray_address,
+                   self.ray_files).raise_for_failures()
 
 
 @dataclass(frozen=True)
@@ -592,6 +596,9 @@ class ExperimentRunOptions:
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    ray_files: Literal["auto", "ship", "shared"] | None = None
+    """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
+    come back through Ray; auto (default): each node checks."""
     out: str | None = None
     """Runs directory (default runs/NAME)."""
     dry_run: bool = False
@@ -619,7 +626,8 @@ class ExperimentRunOptions:
             print_plan(sweep, out, self.json)
             return
         check_envs(sweep, experiment.needs)
-        result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address)
+        result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address,
+                            self.ray_files)
         if self.report:  # of whatever finished, also when some runs failed
             if _report_available():
                 from scn.experiments.report import write_report

@@ -27,6 +27,15 @@ def first_line(e: BaseException) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
+def describe(e: BaseException) -> str:
+    """One line for a Ray error: the exception raised inside a task rather than Ray's wrapper
+    (whose first line names only the task), else the error's own first line."""
+    cause = getattr(e, "cause", None)
+    if isinstance(cause, BaseException):
+        return f"{type(cause).__name__}: {first_line(cause)}"
+    return first_line(e)
+
+
 def check_reachable(address: str, timeout: float) -> None:
     """A ScnError unless ``HOST:PORT`` accepts a TCP connection within ``timeout`` seconds.
 
@@ -71,6 +80,10 @@ def connect(address: str | None, num_cpus: int, what: str, connect_timeout: floa
                      _node_ip_address=LOCAL_HOST, **kwargs)
         else:
             ray.init(address=address, **kwargs)
+    except ray.exceptions.AuthenticationError as e:
+        raise ScnError(f"the Ray cluster at {address or 'this machine'} refused this driver: "
+                       f"{_auth_reason(e)}; give this process the cluster's token "
+                       f"({TOKEN_SOURCES}), docs/usage.md 'Ray cluster'") from e
     except (ConnectionError, RuntimeError) as e:
         if address is None:
             raise ScnError(f"cannot start a local Ray: {first_line(e)}") from e
@@ -78,6 +91,17 @@ def connect(address: str | None, num_cpus: int, what: str, connect_timeout: floa
                        "one with 'ray start --head', or give no Ray address to start a local "
                        "Ray)") from e
     return True
+
+
+TOKEN_SOURCES = "RAY_AUTH_TOKEN, a file named by RAY_AUTH_TOKEN_PATH, or ~/.ray/auth_token"
+"""Where Ray (2.61) looks for the token of a cluster with token authentication, in order."""
+
+
+def _auth_reason(e: BaseException) -> str:
+    text = first_line(e)
+    if "missing or incorrect" in text or "invalid" in text.lower():
+        return "its authentication token is wrong"
+    return "it has no authentication token"
 
 
 def shutdown() -> None:

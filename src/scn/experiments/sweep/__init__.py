@@ -41,8 +41,9 @@ exclusive ``flock`` on ``seed-<n>.lock`` while the run trains (``locks.py``); a 
 live process is reported as ``busy`` and left to its owner.
 
 Modules, by concern: ``grid`` (``Cell``, ``Evaluation``, ``Sweep``), ``manifest`` (sweep.json),
-``plan`` (what to do with a run directory), ``locks``, ``executors`` (local, Ray, inline),
-``scheduler`` (``run_sweep``) and ``evaluations``. Every public name is re-exported here.
+``plan`` (what to do with a run directory), ``locks``, ``executors`` (local, inline),
+``ray_executor`` and ``travel`` (runs shipped between Ray nodes and the driver), ``scheduler``
+(``run_sweep``) and ``evaluations``. Every public name is re-exported here.
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ from scn.experiments.sweep.executors import (
     Job,
     LocalExecutor,
     Outcome,
-    RayExecutor,
     error_line,
     make_executor,
     run_train_command,
@@ -81,6 +81,7 @@ from scn.experiments.sweep.grid import (
 from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import MANIFEST, load_manifest, write_manifest
 from scn.experiments.sweep.plan import Plan, plan_run
+from scn.experiments.sweep.ray_executor import RayExecutor
 from scn.experiments.sweep.scheduler import Scheduler, SweepResult, run_sweep
 
 __all__ = [

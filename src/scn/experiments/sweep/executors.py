@@ -3,8 +3,9 @@
 
 * ``LocalExecutor``: ``python -m scn.cli train ...`` subprocesses on this machine, so that a crash
   takes down that run only; the child inherits the run's lock and dies with the sweep.
-* ``RayExecutor``: one Ray task per run, each starting the same subprocess on a Ray node (the runs
-  directory must be on a file system every node sees).
+* ``RayExecutor`` (``ray_executor.py``): one Ray task per run, each starting the same subprocess
+  on a Ray node, which trains into the driver's runs directory where the node sees it and into
+  its own scratch directory otherwise, shipping the run back through Ray.
 * ``InlineExecutor``: one run at a time in the driver process, so that trainers registered only in
   this process (a test's) and debuggers work with sweeps.
 
@@ -25,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scn import raylink
 from scn.errors import ScnError
 from scn.experiments.sweep.grid import Cell
 from scn.experiments.sweep.locks import RunLock
@@ -48,10 +48,12 @@ class Job:
 
 @dataclass(frozen=True)
 class Outcome:
-    """How a job ended: the training process's exit status and, if it failed, why (one line)."""
+    """How a job ended: the training process's exit status, if it failed why (one line), and a
+    note for the sweep's line about the run (``"1 lost node(s) survived"``)."""
 
     returncode: int
     error: str = ""
+    note: str = ""
 
 
 def error_line(log: Path, returncode: int) -> str:
@@ -186,55 +188,6 @@ class LocalExecutor(Executor):
         self._procs = {}
 
 
-class RayExecutor(Executor):
-    """One Ray task per run, each running the training subprocess on a Ray node.
-
-    ``address=None`` starts a local Ray instance with ``workers`` CPUs (default: this machine's);
-    ``"auto"`` or ``"HOST:PORT"`` joins a running cluster (``scn.raylink``). ``workers`` defaults
-    to the cluster's CPU count. A Ray this executor started or joined is shut down by ``close``.
-    """
-
-    def __init__(self, workers: int | None = None, address: str | None = None,
-                 connect_timeout: float = 10.0):
-        _check_workers(workers)
-        self._owns = raylink.connect(address, workers or os.cpu_count() or 1, "--executor ray",
-                                     connect_timeout)
-        import ray
-
-        self._ray = ray
-        self.slots = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        # no retries: the driver decided the resume flag; a lost task is a failed run, resumed
-        # by the next sweep
-        self._task = ray.remote(num_cpus=1, max_retries=0)(run_train_command)
-        self._refs: dict[Any, Job] = {}
-
-    @property
-    def running(self) -> int:
-        return len(self._refs)
-
-    def submit(self, job: Job) -> None:
-        args = job.cell.train_args(job.path, job.resume)
-        self._refs[self._task.remote(args, str(job.log), True)] = job
-
-    def wait(self) -> tuple[Job, Outcome]:
-        ready, _ = self._ray.wait(list(self._refs), num_returns=1)
-        job = self._refs.pop(ready[0])
-        try:
-            rc, err = self._ray.get(ready[0])
-        except self._ray.exceptions.RayError as e:
-            return job, Outcome(-1, f"Ray task failed: {raylink.first_line(e)}")
-        return job, Outcome(rc, err)
-
-    def close(self) -> None:
-        for ref in self._refs:
-            with contextlib.suppress(Exception):
-                self._ray.cancel(ref, force=True)
-        self._refs = {}
-        if self._owns:
-            raylink.shutdown()
-            self._owns = False
-
-
 class InlineExecutor(Executor):
     """One run at a time, trained in this process by ``scn.trainers.train``.
 
@@ -277,18 +230,25 @@ class InlineExecutor(Executor):
         self._queue.clear()
 
 
-def make_executor(kind: str, workers: int | None = None, ray_address: str | None = None
-                  ) -> Executor:
-    """``local``, ``ray`` (``ray_address``: None starts a local Ray, ``auto`` joins one) or
+def make_executor(kind: str, workers: int | None = None, ray_address: str | None = None,
+                  ray_files: str | None = None) -> Executor:
+    """``local``, ``ray`` (``ray_address``: None starts a local Ray, ``auto`` joins one;
+    ``ray_files``: ``auto`` (default), ``ship`` or ``shared``, see ``ray_executor``) or
     ``inline`` (in this process, one at a time: ``workers`` may only be 1)."""
     if kind not in EXECUTORS:
         raise ScnError(f"unknown executor {kind!r}: accepted: {', '.join(EXECUTORS)}")
     if kind != "ray" and ray_address is not None:
         raise ScnError("a Ray address needs the ray executor")
+    if kind != "ray" and ray_files is not None:
+        raise ScnError("--ray-files needs the ray executor")
     if kind == "local":
         return LocalExecutor(workers)
     if kind == "ray":
-        return RayExecutor(workers, ray_address)
+        from scn.experiments.sweep.ray_executor import FILES, RayExecutor
+
+        if ray_files is not None and ray_files not in FILES:  # before Ray starts
+            raise ScnError(f"unknown --ray-files {ray_files!r}: accepted: {', '.join(FILES)}")
+        return RayExecutor(workers, ray_address, files=ray_files or "auto")
     _check_workers(workers)
     if workers not in (None, 1):
         raise ScnError(f"the inline executor trains one run at a time: workers 1, not {workers}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import secrets
 import socket
 from pathlib import Path
 
@@ -17,14 +18,17 @@ from scn.errors import ScnError
 
 
 class RunLock:
-    """An exclusive, non-blocking ``flock`` on ``RUN_DIR.lock`` (which records the holder's pid).
+    """An exclusive, non-blocking ``flock`` on ``RUN_DIR.lock`` (which records the holder's pid,
+    host and a random ``token``).
 
     The kernel releases it when every process holding the file descriptor has exited, so the lock
-    of a killed sweep is never stale. ``acquire`` returns None when a live process holds it.
+    of a killed sweep is never stale. ``acquire`` returns None when a live process holds it. The
+    token tells a Ray node whether it sees the driver's files: only a node that reads this very
+    file finds it there (``ray_executor``).
     """
 
-    def __init__(self, path: Path, fd: int):
-        self.path, self.fd = path, fd
+    def __init__(self, path: Path, fd: int, token: str = ""):
+        self.path, self.fd, self.token = path, fd, token
 
     @classmethod
     def acquire(cls, path: Path) -> RunLock | None:
@@ -43,9 +47,10 @@ class RunLock:
             except FileNotFoundError:
                 same = False
             if same:
+                token = secrets.token_hex(8)
                 os.ftruncate(fd, 0)
-                os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
-                return cls(path, fd)
+                os.write(fd, f"{os.getpid()} {socket.gethostname()} {token}\n".encode())
+                return cls(path, fd, token)
             os.close(fd)
         raise ScnError(f"could not take the lock {path}")
 
@@ -53,7 +58,7 @@ class RunLock:
     def holder(path: Path) -> str:
         """Who holds it, as written by the holder (``PID HOST``), for messages."""
         try:
-            return path.read_text().strip() or "another process"
+            return " ".join(path.read_text().split()[:2]) or "another process"
         except OSError:
             return "another process"
 

@@ -149,7 +149,8 @@ class Scheduler:
                 self.result.done += 1
             self.report(job.index, "resumed" if job.resume else "done", job.cell,
                         f"{wall:.0f} s, final {summary.get('final_reward', math.nan):.1f}, "
-                        f"average {summary.get('average_episodic_reward', math.nan):.1f}")
+                        f"average {summary.get('average_episodic_reward', math.nan):.1f}"
+                        + (f", {outcome.note}" if outcome.note else ""))
         else:
             why = why or "no summary.json was written"
             self.result.failed.append((job.cell.run_dir, why))
