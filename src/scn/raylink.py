@@ -13,7 +13,12 @@ instead of waited on.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import socket
+import sys
+import tempfile
+from collections.abc import Iterator
 from typing import Any
 
 from scn.errors import ScnError, require
@@ -52,6 +57,31 @@ def check_reachable(address: str, timeout: float) -> None:
                        f"{timeout:.0f} s: {e})") from e
 
 
+@contextlib.contextmanager
+def _stderr_kept_unless_failed() -> Iterator[None]:
+    """Hold back what Ray's C++ core writes to stderr (fd 2) while joining a cluster: written
+    out if the join succeeds, dropped if it fails, so that a refused driver prints only scn's
+    one-line error (Ray logs the refusal itself as a warning line). Joining starts no process,
+    so nothing outlives the redirection holding the temporary file."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        failed = True
+        try:
+            yield
+            failed = False
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            if not failed:
+                held.seek(0)
+                text = held.read()
+                if text:
+                    os.write(2, text)
+
+
 def connect(address: str | None, num_cpus: int, what: str, connect_timeout: float = 10.0
             ) -> bool:
     """Make sure this process is connected to Ray; True when this call started or joined it.
@@ -79,7 +109,8 @@ def connect(address: str | None, num_cpus: int, what: str, connect_timeout: floa
             ray.init(num_cpus=max(1, num_cpus), include_dashboard=False,
                      _node_ip_address=LOCAL_HOST, **kwargs)
         else:
-            ray.init(address=address, **kwargs)
+            with _stderr_kept_unless_failed():
+                ray.init(address=address, **kwargs)
     except ray.exceptions.AuthenticationError as e:
         raise ScnError(f"the Ray cluster at {address or 'this machine'} refused this driver: "
                        f"{_auth_reason(e)}; give this process the cluster's token "
