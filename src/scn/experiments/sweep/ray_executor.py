@@ -30,6 +30,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator, Mapping
@@ -74,12 +75,8 @@ def sees_driver_files(lock_path: str, token: str) -> bool:
 
 def _node() -> str:
     """This node, for messages: ``HOST (ray node ID8)``."""
-    try:
-        import ray
-
-        node_id = ray.get_runtime_context().get_node_id()[:8]
-    except Exception:  # outside a Ray worker (a test calling the task function directly)
-        node_id = "?"
+    ray = sys.modules.get("ray")  # imported in a Ray worker; a test may call the task directly
+    node_id = ray.get_runtime_context().get_node_id()[:8] if ray and ray.is_initialized() else "?"
     return f"{socket.gethostname()} (ray node {node_id})"
 
 

@@ -101,7 +101,7 @@ def snapshot(run: Path, shipped: dict[str, FileStat] | None = None) -> bytes:
     buf = io.BytesIO()
     count = 0
     with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=6) as tar:
-        for rel in sorted(run_files(run), key=_read_rank):
+        for rel in sorted(run_files(run), key=lambda r: (*_read_rank(r), r)):
             try:
                 with open(run / rel, "rb") as f:
                     st = os.fstat(f.fileno())
@@ -185,7 +185,7 @@ def install(run: Path, archive: bytes) -> int:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return len(files)
-    for rel, mode, data in sorted(files, key=lambda f: _install_rank(f[0])):
+    for rel, mode, data in sorted(files, key=lambda f: (*_install_rank(f[0]), f[0])):
         _write(run / rel, mode, data)
     return len(files)
 
