@@ -41,6 +41,17 @@ def describe(e: BaseException) -> str:
     return first_line(e)
 
 
+def actor_error(e: BaseException) -> str:
+    """One line for an actor that died: the last line of the error its constructor raised (Ray
+    keeps only the text of it), without the exception's module path."""
+    text = str(getattr(e, "error_msg", "") or e)
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    if getattr(e, "_actor_init_failed", False) and lines:
+        name, sep, message = lines[-1].partition(": ")
+        return f"{name.rpartition('.')[2]}: {message}" if sep and " " not in name else lines[-1]
+    return first_line(e)
+
+
 def check_reachable(address: str, timeout: float) -> None:
     """A ScnError unless ``HOST:PORT`` accepts a TCP connection within ``timeout`` seconds.
 

@@ -29,6 +29,7 @@ import pytest
 ray = pytest.importorskip("ray")
 
 import scn  # noqa: E402
+from scn.errors import ScnError  # noqa: E402
 
 ENV = "Pendulum-v1"
 FLAGS = ["--ppo.num-steps", "64", "--ppo.num-minibatches", "2", "--ppo.update-epochs", "1",
@@ -238,6 +239,23 @@ def test_a_node_without_the_extra_fails_the_run_in_one_line(joined, tmp_path):
     assert why.startswith("scn: error: InvertedPendulum-v5 needs the optional dependency "
                           "'mujoco'") and "pip install 'scn[mujoco]'" in why, lines
     assert any(why in line for line in lines)
+
+
+def test_es_on_a_node_without_the_extra_fails_in_one_line(joined, tmp_path):
+    from scn.trainers import RunSpec, train
+    from scn.trainers.es import ESConfig
+
+    address, _ = joined
+    start = time.time()
+    with pytest.raises(ScnError) as info:  # two workers: one of them lands on node b
+        train(RunSpec("InvertedPendulum-v5", "scn-16", 1, 400),
+              ESConfig(population=4, evaluator="ray", num_workers=2, ray_address=address),
+              str(tmp_path / "es"))
+    assert time.time() - start < 120
+    message = str(info.value)
+    assert message.startswith("an ES Ray worker could not start: ScnError: InvertedPendulum-v5 "
+                              "needs the optional dependency 'mujoco'"), message
+    assert "\n" not in message
 
 
 def test_a_driver_without_the_token_is_refused(cluster, tmp_path):

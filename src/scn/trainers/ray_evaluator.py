@@ -2,7 +2,9 @@
 
 ``ray_address=None`` starts a local Ray instance; ``"auto"`` or ``"HOST:PORT"`` joins a running
 cluster (``scn.raylink``: an address that does not answer within ``connect_timeout`` seconds is
-reported, not waited on). A worker that dies mid-generation is restarted by Ray and its chunk is
+reported, not waited on). The workers are started before the first generation, so a node that
+cannot build the env (an extra missing there) fails the run at once with the node's one-line
+message. A worker that dies mid-generation is restarted by Ray and its chunk is
 run again (``max_restarts`` / ``max_task_retries``); evaluation is deterministic, so the
 generation's result is the one it would have been.
 
@@ -55,6 +57,13 @@ class RayEvaluator(Evaluator):
         self.workers = [actor.options(runtime_env={"env_vars": env}).remote(env_id, policy_spec)
                         for _ in range(num_workers)]
         self._ray = ray
+        try:  # a node that cannot build the env (a missing extra) fails here, in one line
+            ray.get([w.pid.remote() for w in self.workers])
+        except ray.exceptions.RayActorError as e:
+            self.close()
+            raise ScnError(f"an ES Ray worker could not start: {raylink.actor_error(e)} (every "
+                           "Ray node needs scn and the extras of the run: docs/usage.md, "
+                           "'Ray cluster')") from e
 
     def evaluate(self, task: Task) -> MemberResults:
         chunks = split_members(task.population, len(self.workers))
