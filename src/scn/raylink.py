@@ -4,11 +4,16 @@ Both users of Ray (the sweep's ``RayExecutor`` and ES's ``RayEvaluator``) start 
 so a bad address or a Ray that will not start reads the same everywhere. This module sits at the
 bottom layer: it imports only ``scn.errors``, the standard library and ``ray``.
 
-``address=None`` starts a local Ray bound to the loopback interface (a sandbox or a laptop
-without a routable address still works, and nothing listens on the network); ``"auto"`` joins
-the cluster that ``ray start`` left on this machine; ``"HOST:PORT"`` joins that head node, and is
-first checked with a plain TCP connection so that an address nobody answers on is reported
-instead of waited on.
+``address=None`` starts a local Ray with the loopback interface as its node address (a sandbox
+or a laptop without a routable address still works); ``"auto"`` joins the cluster that ``ray
+start`` left on this machine; ``"HOST:PORT"`` joins that head node, and is first checked with a
+plain TCP connection so that an address nobody answers on is reported instead of waited on.
+
+Ray 2.61 binds its servers on every interface whatever the node address, local instances
+included; what keeps others out is token authentication (``RAY_AUTH_MODE=token``, Ray 2.61's
+default, with the token in ``TOKEN_SOURCES``). A driver that a cluster refuses (no token, or
+another one) gets one line naming where the token goes, and Ray's own log line about the refusal
+is held back.
 """
 
 from __future__ import annotations

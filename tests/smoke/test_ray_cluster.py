@@ -162,7 +162,9 @@ def local_runs(tmp_path_factory):
 
 
 def headers(log: Path) -> list[str]:
-    return [ln for ln in log.read_text().splitlines() if ln.startswith("== ")]
+    """A run log's lines about each attempt (the closing ``== shipped ...`` lines aside)."""
+    return [ln for ln in log.read_text().splitlines()
+            if ln.startswith("== ") and not ln.startswith("== shipped")]
 
 
 def test_shipped_sweep_equals_a_local_sweep(cluster, local_runs, tmp_path):
@@ -179,6 +181,8 @@ def test_shipped_sweep_equals_a_local_sweep(cluster, local_runs, tmp_path):
     # one run on each node, each trained in its node's scratch directory
     where = [headers(out / f"{r}.log") for r in RUNS]
     assert all(len(h) == 1 and "files shipped to the driver" in h[0] for h in where), where
+    assert all(re.search(r"^== shipped from .*: \d+ shipments", (out / f"{r}.log").read_text(),
+                         re.M) for r in RUNS)
     used = {n for n, node in nodes.items() for h in where if str(node.scratch) in h[0]}
     assert used == {"a", "b"}, where
     # the tasks deleted their scratch directories: the driver holds the only copy

@@ -34,7 +34,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -135,12 +135,14 @@ def _train_in_scratch(args: list[str], resume_from: list[Any], where: str, poll_
 
         def shipment(final: bool = False, rc: int = 0, err: str = "") -> travel.Shipment:
             nonlocal sent
+            start = time.perf_counter()
             archive = travel.snapshot(run, shipped)
             with open(log_path, "rb") as f:
                 f.seek(sent)
                 out = f.read()
             sent += len(out)
-            return travel.Shipment(archive, out, final, rc, err, where)
+            return travel.Shipment(archive, out, final, rc, err, where,
+                                   time.perf_counter() - start)
 
         latest = run / "checkpoints" / "latest.ckpt"
         seen = _stat(latest)
@@ -168,12 +170,27 @@ def _stat(path: Path) -> tuple[int, int] | None:
 
 
 @dataclass
+class Traffic:
+    """What a run's shipments cost: how many, their bytes (archives and output), the seconds the
+    nodes spent packing them and the driver installing them."""
+
+    shipments: int = 0
+    bytes: int = 0
+    pack_s: float = 0.0
+    install_s: float = 0.0
+
+    def line(self) -> str:
+        return (f"{self.shipments} shipments, {self.bytes / 1e6:.2f} MB, packed in "
+                f"{self.pack_s:.2f} s, installed in {self.install_s:.2f} s")
+
+
+@dataclass
 class _Flight:
-    """A job's Ray task, and how many times its node was lost so far."""
+    """A job's Ray task, how many times its node was lost so far, what it shipped."""
 
     job: Job
     lost: int = 0
-    shipped_bytes: int = 0
+    traffic: Traffic = field(default_factory=Traffic)
 
 
 class RayExecutor(Executor):
@@ -208,6 +225,8 @@ class RayExecutor(Executor):
             options["resources"] = dict(resources)
         self._task = ray.remote(**options)(train_on_node)
         self._flights: dict[Any, _Flight] = {}
+        self.traffic: dict[str, Traffic] = {}
+        """Per run directory (relative), what its shipments cost (runs that shipped)."""
 
     @property
     def running(self) -> int:
@@ -259,11 +278,22 @@ class RayExecutor(Executor):
 
     def _receive(self, flight: _Flight, shipment: travel.Shipment) -> None:
         """Install a shipment: the files into the run directory, the output onto its log."""
-        flight.shipped_bytes += len(shipment.archive) + len(shipment.log)
+        start = time.perf_counter()
         travel.install(flight.job.path, shipment.archive)
         if shipment.log:
             with open(flight.job.log, "ab") as log:
                 log.write(shipment.log)
+        if not (shipment.archive or shipment.log):
+            return  # trained in place (shared): nothing travelled
+        t = flight.traffic
+        t.shipments += 1
+        t.bytes += len(shipment.archive) + len(shipment.log)
+        t.pack_s += shipment.pack_s
+        t.install_s += time.perf_counter() - start
+        self.traffic[flight.job.cell.run_dir] = t
+        if shipment.final:
+            with open(flight.job.log, "ab") as log:
+                log.write(f"== shipped from {shipment.where}: {t.line()}\n".encode())
 
     def _lost(self, flight: _Flight, e: Exception) -> Outcome | None:
         """A task that raised: resume it elsewhere if its node was lost, else its Outcome."""

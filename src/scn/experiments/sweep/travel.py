@@ -47,6 +47,7 @@ class Shipment:
     ``log``: the training process's output appended since the previous shipment.
     ``final``: the training process has exited, with ``returncode`` and ``error`` (its
     ``scn: error:`` line, or why it failed; empty on success). ``where``: the node, for messages.
+    ``pack_s``: seconds the node spent making the archive.
     """
 
     archive: bytes
@@ -55,6 +56,7 @@ class Shipment:
     returncode: int = 0
     error: str = ""
     where: str = ""
+    pack_s: float = 0.0
 
 
 def _ckpt_rank(rel: str) -> int:
