@@ -39,10 +39,18 @@ VOLATILE = ("wall_time_s", "steps_per_second")
 SRC = str(Path(scn.__file__).resolve().parents[1])
 
 
+_PORTS: set[int] = set()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A port nobody listens on now, never the same twice in this module."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("", 0))
+            port = s.getsockname()[1]
+        if port not in _PORTS:
+            _PORTS.add(port)
+            return port
 
 
 def session_pids(sid: int) -> list[int]:
@@ -56,6 +64,20 @@ def session_pids(sid: int) -> list[int]:
         if int(fields[3]) == sid:
             pids.append(int(stat.parent.name))
     return pids
+
+
+def process_token() -> str:
+    """The cluster's token: the one Ray in this process already uses, if any, else a new one.
+
+    Ray loads a process's token once and keeps it (an earlier test's local Ray may have loaded
+    ``~/.ray/auth_token``), so the in-process tests can join only a cluster with that token.
+    """
+    from ray._raylet import AuthenticationTokenLoader
+
+    loader = AuthenticationTokenLoader.instance()
+    if loader.has_token(ignore_auth_mode=True):
+        return loader.get_raw_token(ignore_auth_mode=True)
+    return secrets.token_hex(32)
 
 
 class Node:
@@ -76,7 +98,8 @@ class Node:
                 return
             assert self.proc.poll() is None, self.log.read_text()
             time.sleep(0.2)
-        raise AssertionError(f"ray node {self.name} did not start: {self.log.read_text()}")
+        logs = "\n".join(p.read_text()[-3000:] for p in sorted(self.log.parent.glob("ray-*.log")))
+        raise AssertionError(f"ray node {self.name} did not start:\n{logs}")
 
     def kill(self) -> None:
         for pid in session_pids(self.proc.pid):
@@ -89,7 +112,7 @@ class Node:
 def cluster(tmp_path_factory):
     """``(address, env, nodes)``: a started two-node cluster; ``env`` carries its token."""
     base = tmp_path_factory.mktemp("cluster")
-    (base / "token").write_text(secrets.token_hex(32))
+    (base / "token").write_text(process_token())
     stub = base / "no-mujoco" / "mujoco"
     stub.mkdir(parents=True)
     (stub / "__init__.py").write_text("raise ImportError('no mujoco on this node (test stub)')\n")

@@ -279,6 +279,7 @@ def test_experiment_list(capsys):
     (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
      "does not answer"),
     (["sweep", "--envs", "Hopper-v5", "--ray-address", "auto"], "needs the ray executor"),
+    (["sweep", "--envs", "Hopper-v5", "--ray-files", "ship"], "--ray-files needs the ray executor"),
 ])
 def test_bad_cli_input(tmp_path, capsys, args, fragment):
     if "atari" in args:

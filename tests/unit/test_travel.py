@@ -3,6 +3,7 @@ into the driver's runs directory in a resumable order, refusing archives that re
 and the node side of the Ray task without Ray (``train_on_node`` called directly)."""
 
 import io
+import os
 import sys
 import tarfile
 from pathlib import Path
@@ -61,6 +62,26 @@ def test_install_builds_a_new_run_atomically_then_updates_it_in_order(tmp_path, 
                        "policy.scn", "summary.json"]
     assert (driver / "checkpoints" / "latest.ckpt").read_bytes() == b"ckpt-2"
     assert travel.install(driver, b"") == 0
+
+
+def test_a_rotated_checkpoint_travels_as_a_link_not_as_its_bytes(tmp_path):
+    node, driver = tmp_path / "node" / "seed-1", tmp_path / "runs" / "seed-1"
+    fake_run(node)
+    shipped: dict = {}
+    travel.install(driver, travel.snapshot(node, shipped))
+    ckpt = node / "checkpoints"
+    os.replace(ckpt / "latest.ckpt", ckpt / "latest-1.ckpt")  # what RunDir does
+    (ckpt / "latest.ckpt").write_bytes(b"ckpt-2" * 1000)
+    archive = travel.snapshot(node, shipped)
+    with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
+        kinds = {m.name: (m.islnk(), m.linkname) for m in tar}
+    assert kinds == {"checkpoints/latest-1.ckpt": (True, "checkpoints/latest.ckpt"),
+                     "checkpoints/latest.ckpt": (False, "")}
+    travel.install(driver, archive)
+    assert (driver / "checkpoints" / "latest-1.ckpt").read_bytes() == b"ckpt-1"
+    assert (driver / "checkpoints" / "latest.ckpt").read_bytes() == b"ckpt-2" * 1000
+    with pytest.raises(ScnError, match="which the run directory here does not hold"):
+        travel.install(tmp_path / "elsewhere", archive)
 
 
 @pytest.mark.parametrize("name", ["../escape", "/abs/path", "checkpoints/../../x"])

@@ -153,12 +153,13 @@ def _train_in_scratch(args: list[str], resume_from: list[Any], where: str, poll_
                 seen = now
                 yield shipment()
         rc = proc.returncode
-        yield shipment(True, rc, "" if rc == 0 else error_line(log_path, rc))
+        final = shipment(True, rc, "" if rc == 0 else error_line(log_path, rc))
     finally:
         if proc is not None and proc.poll() is None:  # the task was cancelled
             proc.kill()
             proc.wait()
         shutil.rmtree(scratch, ignore_errors=True)
+    yield final  # after the clean-up: once the driver has the run, the node holds nothing
 
 
 def _stat(path: Path) -> tuple[int, int] | None:
@@ -283,15 +284,14 @@ class RayExecutor(Executor):
         if shipment.log:
             with open(flight.job.log, "ab") as log:
                 log.write(shipment.log)
-        if not (shipment.archive or shipment.log):
-            return  # trained in place (shared): nothing travelled
         t = flight.traffic
-        t.shipments += 1
-        t.bytes += len(shipment.archive) + len(shipment.log)
-        t.pack_s += shipment.pack_s
-        t.install_s += time.perf_counter() - start
-        self.traffic[flight.job.cell.run_dir] = t
-        if shipment.final:
+        if shipment.archive or shipment.log:  # else trained in place, or nothing new
+            t.shipments += 1
+            t.bytes += len(shipment.archive) + len(shipment.log)
+            t.pack_s += shipment.pack_s
+            t.install_s += time.perf_counter() - start
+            self.traffic[flight.job.cell.run_dir] = t
+        if shipment.final and t.shipments:
             with open(flight.job.log, "ab") as log:
                 log.write(f"== shipped from {shipment.where}: {t.line()}\n".encode())
 

@@ -25,6 +25,7 @@ import os
 import shutil
 import stat
 import tarfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -95,11 +96,13 @@ def snapshot(run: Path, shipped: dict[str, FileStat] | None = None) -> bytes:
     """A gzip tar of the files of ``run`` that changed since ``shipped`` (all when None).
 
     ``shipped`` maps relative paths to the ``FileStat`` last shipped and is updated in place, so
-    consecutive calls send each version of a file once. Each file's stat is taken on the open
-    file, so a file replaced while it is read is simply sent again next time. Empty bytes when
-    nothing changed.
+    consecutive calls send each version of a file once. A file that is one already shipped under
+    another name (a checkpoint rotation renames latest.ckpt to latest-1.ckpt) goes as a tar hard
+    link to that name, not as its bytes. Each file's stat is taken on the open file, so a file
+    replaced while it is read is simply sent again next time. Empty bytes when nothing changed.
     """
     shipped = {} if shipped is None else shipped
+    by_stat = {key: rel for rel, key in shipped.items()}
     buf = io.BytesIO()
     count = 0
     with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=6) as tar:
@@ -110,12 +113,17 @@ def snapshot(run: Path, shipped: dict[str, FileStat] | None = None) -> bytes:
                     key = (st.st_size, st.st_mtime_ns, st.st_ino)
                     if shipped.get(rel) == key:
                         continue
-                    data = f.read()
+                    info = tarfile.TarInfo(rel)
+                    info.mode, info.mtime = stat.S_IMODE(st.st_mode), st.st_mtime
+                    if key in by_stat:
+                        info.type, info.linkname = tarfile.LNKTYPE, by_stat[key]
+                        tar.addfile(info)
+                    else:
+                        data = f.read()
+                        info.size = len(data)
+                        tar.addfile(info, io.BytesIO(data))
             except FileNotFoundError:  # renamed away meanwhile (a checkpoint rotation)
                 continue
-            info = tarfile.TarInfo(rel)
-            info.size, info.mode, info.mtime = len(data), stat.S_IMODE(st.st_mode), st.st_mtime
-            tar.addfile(info, io.BytesIO(data))
             shipped[rel] = key
             count += 1
     return buf.getvalue() if count else b""
@@ -135,11 +143,21 @@ def pack(run: Path) -> bytes:
     return snapshot(run)
 
 
-def read_archive(archive: bytes) -> list[tuple[str, int, bytes]]:
+def _safe(name: str) -> str:
+    rel = PurePosixPath(name)
+    if rel.is_absolute() or ".." in rel.parts or not rel.parts:
+        raise ScnError(f"a shipped run holds {name!r}, which is not a file inside the run "
+                       "directory")
+    return rel.as_posix()
+
+
+def read_archive(archive: bytes, base: Path | None = None) -> list[tuple[str, int, bytes]]:
     """``(relative path, mode, content)`` of each file of a ``snapshot``.
 
-    Only regular files under relative paths without ``..`` are accepted: the archive comes from
-    another machine and must not write outside the run directory.
+    A hard link member is the content of the file it names in ``base`` as it is now, before any
+    of the archive is written (a rotation's source is overwritten by the same shipment). Only
+    regular files and links under relative paths without ``..`` are accepted: the archive comes
+    from another machine and must not read or write outside the run directory.
     """
     if not archive:
         return []
@@ -147,14 +165,24 @@ def read_archive(archive: bytes) -> list[tuple[str, int, bytes]]:
     try:
         with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
             for member in tar:
-                rel = PurePosixPath(member.name)
-                if (not member.isfile() or rel.is_absolute() or ".." in rel.parts
-                        or not rel.parts):
+                rel = _safe(member.name)
+                if member.islnk():
+                    source = _safe(member.linkname)
+                    try:
+                        data = (base / source).read_bytes() if base is not None else None
+                    except OSError:
+                        data = None
+                    if data is None:
+                        raise ScnError(f"a shipped run refers to {source}, which the run "
+                                       "directory here does not hold")
+                elif member.isfile():
+                    f = tar.extractfile(member)
+                    data = f.read() if f else b""
+                else:
                     raise ScnError(f"a shipped run holds {member.name!r}, which is not a file "
                                    "inside the run directory")
-                f = tar.extractfile(member)
-                out.append((rel.as_posix(), member.mode & 0o777, f.read() if f else b""))
-    except (tarfile.TarError, EOFError, OSError) as e:
+                out.append((rel, member.mode & 0o777, data))
+    except (tarfile.TarError, EOFError, zlib.error, OSError) as e:
         raise ScnError(f"a shipped run is not a readable archive ({e})") from e
     return out
 
@@ -171,7 +199,7 @@ def install(run: Path, archive: bytes) -> int:
     renamed into place, with its ``config.json``; an existing one gets the files one by one in the
     order of the module docstring, so a kill at any point leaves it resumable.
     """
-    files = read_archive(archive)
+    files = read_archive(archive, run)
     if not files:
         return 0
     fresh = not run.exists() or (run.is_dir() and not any(run.iterdir()))
