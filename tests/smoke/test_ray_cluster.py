@@ -37,6 +37,7 @@ FLAGS = ["--ppo.num-steps", "64", "--ppo.num-minibatches", "2", "--ppo.update-ep
 RUNS = [f"{ENV}/ppo/scn-16/seed-{s}" for s in (1, 2)]
 VOLATILE = ("wall_time_s", "steps_per_second")
 SRC = str(Path(scn.__file__).resolve().parents[1])
+RAY = str(Path(sys.executable).parent / "ray")  # the CLI of this interpreter's Ray
 
 
 _PORTS: set[int] = set()
@@ -87,7 +88,7 @@ class Node:
         self.name, self.scratch = name, base / f"scratch-{name}"
         self.log = base / f"ray-{name}.log"
         with open(self.log, "w") as f:
-            self.proc = subprocess.Popen(["ray", "start", "--block", *args], stdout=f,
+            self.proc = subprocess.Popen([RAY, "start", "--block", *args], stdout=f,
                                          stderr=subprocess.STDOUT, env=env,
                                          start_new_session=True)
 
@@ -120,7 +121,6 @@ def cluster(tmp_path_factory):
            if k not in ("RAY_AUTH_TOKEN", "RAY_ADDRESS", "PYTHONPATH")}
     env.update(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN_PATH=str(base / "token"),
                RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=SRC)
-    env["PATH"] = f"{Path(sys.executable).parent}:{env.get('PATH', '')}"
     port = free_port()
     address = f"127.0.0.1:{port}"
     common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--disable-usage-stats"]
