@@ -480,10 +480,10 @@ def print_plan(sweep, out: str, as_json: bool) -> None:
 
 
 def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
-               ray_files: str | None = None):
+               ray_files: str | None = None, ray_runtime_env: str | None = None):
     from scn.experiments.sweep import make_executor, run_sweep
 
-    ex = make_executor(executor, workers, ray_address, ray_files)
+    ex = make_executor(executor, workers, ray_address, ray_files, ray_runtime_env)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)", flush=True)
     with os_errors_in(f"the runs directory {out}"):
@@ -525,6 +525,9 @@ class SweepOptions:
     ray_files: Literal["auto", "ship", "shared"] | None = None
     """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
     come back through Ray; auto (default): each node checks."""
+    ray_runtime_env: str | None = None
+    """With --executor ray: a Ray runtime_env as JSON for every run, how nodes get scn's extras,
+    e.g. '{"pip": ["scn[mujoco]"]}'."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / generations."""
     dry_run: bool = False
@@ -551,7 +554,7 @@ class SweepOptions:
             return
         check_envs(sweep)
         _run_sweep(sweep, self.out, self.executor, self.workers, self.ray_address,
-                   self.ray_files).raise_for_failures()
+                   self.ray_files, self.ray_runtime_env).raise_for_failures()
 
 
 @dataclass(frozen=True)
@@ -599,6 +602,9 @@ class ExperimentRunOptions:
     ray_files: Literal["auto", "ship", "shared"] | None = None
     """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
     come back through Ray; auto (default): each node checks."""
+    ray_runtime_env: str | None = None
+    """With --executor ray: a Ray runtime_env as JSON for every run, how nodes get scn's extras,
+    e.g. '{"pip": ["scn[mujoco]"]}'."""
     out: str | None = None
     """Runs directory (default runs/NAME)."""
     dry_run: bool = False
@@ -627,7 +633,7 @@ class ExperimentRunOptions:
             return
         check_envs(sweep, experiment.needs)
         result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address,
-                            self.ray_files)
+                            self.ray_files, self.ray_runtime_env)
         if self.report:  # of whatever finished, also when some runs failed
             if _report_available():
                 from scn.experiments.report import write_report

@@ -98,8 +98,8 @@ def _stderr_kept_unless_failed() -> Iterator[None]:
                     os.write(2, text)
 
 
-def connect(address: str | None, num_cpus: int, what: str, connect_timeout: float = 10.0
-            ) -> bool:
+def connect(address: str | None, num_cpus: int, what: str, connect_timeout: float = 10.0,
+            runtime_env: dict[str, Any] | None = None) -> bool:
     """Make sure this process is connected to Ray; True when this call started or joined it.
 
     Args:
@@ -108,6 +108,8 @@ def connect(address: str | None, num_cpus: int, what: str, connect_timeout: floa
         what: the option that needs Ray, for the missing-dependency message
             (``"--executor ray"``).
         connect_timeout: seconds a ``HOST:PORT`` gets to accept a connection.
+        runtime_env: Ray's job-level runtime_env (``{"pip": [...], "env_vars": {...}}``): every
+            task and actor of this process gets it, on whichever node it runs.
 
     A process already connected (by an earlier caller) is left as it is and False is returned,
     so that only the caller that connected shuts Ray down (``shutdown``).
@@ -120,6 +122,8 @@ def connect(address: str | None, num_cpus: int, what: str, connect_timeout: floa
     if address is not None and address != "auto":
         check_reachable(address, connect_timeout)
     kwargs: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
+    if runtime_env is not None:
+        kwargs["runtime_env"] = runtime_env
     try:
         if address is None:
             ray.init(num_cpus=max(1, num_cpus), include_dashboard=False,

@@ -268,6 +268,23 @@ def test_a_node_without_the_extra_fails_the_run_in_one_line(joined, tmp_path):
     assert any(why in line for line in lines)
 
 
+def test_a_runtime_env_gives_the_node_the_extra(joined, tmp_path):
+    """The same run on the same node, with a runtime_env that replaces the node's PYTHONPATH (a
+    loopback-only stand-in for ``{"pip": ["scn[mujoco]"]}``): it trains."""
+    from scn.experiments.sweep import Cell, RayExecutor, Sweep, run_sweep
+    from scn.trainers.ppo import PPOConfig
+
+    address, _ = joined
+    cell = Cell("ppo", "InvertedPendulum-v5", "scn-16", 1, 128, PPOConfig(num_steps=64))
+    lines: list[str] = []
+    result = run_sweep(Sweep("s", (cell,)), tmp_path / "runs",
+                       RayExecutor(address=address, files="ship", resources={"node_b": 1},
+                                   runtime_env={"env_vars": {"PYTHONPATH": SRC}}),
+                       lines.append)
+    assert result.ok and result.done == 1, lines
+    assert (tmp_path / "runs" / cell.run_dir / "summary.json").is_file()
+
+
 def test_es_on_a_node_without_the_extra_fails_in_one_line(joined, tmp_path):
     from scn.trainers import RunSpec, train
     from scn.trainers.es import ESConfig

@@ -280,6 +280,10 @@ def test_experiment_list(capsys):
      "does not answer"),
     (["sweep", "--envs", "Hopper-v5", "--ray-address", "auto"], "needs the ray executor"),
     (["sweep", "--envs", "Hopper-v5", "--ray-files", "ship"], "--ray-files needs the ray executor"),
+    (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-runtime-env", "[1]"],
+     "must be a JSON object"),
+    (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-runtime-env", "{pip"],
+     "--ray-runtime-env is not JSON"),
 ])
 def test_bad_cli_input(tmp_path, capsys, args, fragment):
     if "atari" in args:

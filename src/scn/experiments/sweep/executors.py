@@ -16,6 +16,7 @@ executor.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -230,17 +231,33 @@ class InlineExecutor(Executor):
         self._queue.clear()
 
 
+def _runtime_env(text: str | None) -> dict[str, Any] | None:
+    """``--ray-runtime-env``'s JSON object, or None."""
+    if text is None:
+        return None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ScnError(f"--ray-runtime-env is not JSON ({e})") from e
+    if not isinstance(doc, dict):
+        raise ScnError("--ray-runtime-env must be a JSON object, e.g. "
+                       "'{\"pip\": [\"scn[mujoco]\"]}'")
+    return doc
+
+
 def make_executor(kind: str, workers: int | None = None, ray_address: str | None = None,
-                  ray_files: str | None = None) -> Executor:
+                  ray_files: str | None = None, ray_runtime_env: str | None = None) -> Executor:
     """``local``, ``ray`` (``ray_address``: None starts a local Ray, ``auto`` joins one;
-    ``ray_files``: ``auto`` (default), ``ship`` or ``shared``, see ``ray_executor``) or
-    ``inline`` (in this process, one at a time: ``workers`` may only be 1)."""
+    ``ray_files``: ``auto`` (default), ``ship`` or ``shared``, see ``ray_executor``;
+    ``ray_runtime_env``: a Ray runtime_env as JSON text) or ``inline`` (in this process, one at
+    a time: ``workers`` may only be 1)."""
     if kind not in EXECUTORS:
         raise ScnError(f"unknown executor {kind!r}: accepted: {', '.join(EXECUTORS)}")
     if kind != "ray" and ray_address is not None:
         raise ScnError("a Ray address needs the ray executor")
-    if kind != "ray" and ray_files is not None:
-        raise ScnError("--ray-files needs the ray executor")
+    for name, value in (("--ray-files", ray_files), ("--ray-runtime-env", ray_runtime_env)):
+        if kind != "ray" and value is not None:
+            raise ScnError(f"{name} needs the ray executor")
     if kind == "local":
         return LocalExecutor(workers)
     if kind == "ray":
@@ -248,7 +265,8 @@ def make_executor(kind: str, workers: int | None = None, ray_address: str | None
 
         if ray_files is not None and ray_files not in FILES:  # before Ray starts
             raise ScnError(f"unknown --ray-files {ray_files!r}: accepted: {', '.join(FILES)}")
-        return RayExecutor(workers, ray_address, files=ray_files or "auto")
+        return RayExecutor(workers, ray_address, files=ray_files or "auto",
+                           runtime_env=_runtime_env(ray_runtime_env))
     _check_workers(workers)
     if workers not in (None, 1):
         raise ScnError(f"the inline executor trains one run at a time: workers 1, not {workers}")

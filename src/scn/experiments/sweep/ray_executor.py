@@ -201,20 +201,22 @@ class RayExecutor(Executor):
     ``"auto"`` or ``"HOST:PORT"`` joins a running cluster (``scn.raylink``). ``workers`` defaults
     to the cluster's CPU count. ``files``: ``auto``, ``ship`` or ``shared``. ``resources``: Ray
     custom resources each task needs (to keep runs on some nodes). ``node_retries``: how many
-    lost nodes a run survives. A Ray this executor started or joined is shut down by ``close``.
+    lost nodes a run survives. ``runtime_env``: Ray's runtime_env for every task (how nodes get
+    ``scn``'s extras: ``{"pip": ["scn[mujoco]"]}``). A Ray this executor started or joined is
+    shut down by ``close``.
     """
 
     def __init__(self, workers: int | None = None, address: str | None = None,
                  connect_timeout: float = 10.0, files: str = "auto",
                  resources: Mapping[str, float] | None = None, node_retries: int = 3,
-                 poll_s: float = 0.5):
+                 poll_s: float = 0.5, runtime_env: dict[str, Any] | None = None):
         _check_workers(workers)
         if files not in FILES:
             raise ScnError(f"unknown --ray-files {files!r}: accepted: {', '.join(FILES)}")
         if node_retries < 0:
             raise ScnError(f"node_retries must be non-negative, got {node_retries}")
         self._owns = raylink.connect(address, workers or os.cpu_count() or 1, "--executor ray",
-                                     connect_timeout)
+                                     connect_timeout, runtime_env)
         import ray
 
         self._ray = ray
