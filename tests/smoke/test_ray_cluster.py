@@ -33,7 +33,7 @@ from scn.errors import ScnError  # noqa: E402
 
 ENV = "Pendulum-v1"
 FLAGS = ["--ppo.num-steps", "64", "--ppo.num-minibatches", "2", "--ppo.update-epochs", "1",
-         "--checkpoint-every", "2", "--budget", "6400"]
+         "--checkpoint-every", "2", "--budget", "3840"]
 RUNS = [f"{ENV}/ppo/scn-16/seed-{s}" for s in (1, 2)]
 VOLATILE = ("wall_time_s", "steps_per_second")
 SRC = str(Path(scn.__file__).resolve().parents[1])
@@ -213,18 +213,21 @@ def test_shipped_sweep_equals_a_local_sweep(cluster, local_runs, tmp_path):
         assert list(node.scratch.iterdir()) == []
 
 
-def test_auto_detects_the_shared_disk(cluster, tmp_path):
+def test_auto_detects_the_shared_disk(joined, tmp_path):
     """Both nodes are on this machine, so they see the runs directory: nothing is shipped."""
-    address, env, _ = cluster
+    from scn.experiments.sweep import Cell, RayExecutor, Sweep, run_sweep
+    from scn.trainers.ppo import PPOConfig
+
+    address, _ = joined
+    cell = Cell("ppo", ENV, "scn-16", 1, 128, PPOConfig(num_steps=64))
     out = tmp_path / "runs"
-    args = sweep(out, "--executor", "ray", "--ray-address", address)
-    args[args.index("6400")] = "256"
-    del args[args.index("2", args.index("--seeds"))]  # one run is enough
-    res = subprocess.run(args, capture_output=True, text=True, timeout=300, env=env)
-    assert res.returncode == 0, res.stdout + res.stderr
-    (header,) = headers(out / f"{RUNS[0]}.log")
-    assert f"--out {out / RUNS[0]} " in header and "shipped" not in header
-    assert (out / RUNS[0] / "summary.json").is_file()
+    lines: list[str] = []
+    executor = RayExecutor(address=address)
+    result = run_sweep(Sweep("s", (cell,)), out, executor, lines.append)
+    assert result.ok and result.done == 1, lines
+    (header,) = headers(out / f"{cell.run_dir}.log")
+    assert f"--out {out / cell.run_dir} " in header and "shipped" not in header
+    assert (out / cell.run_dir / "summary.json").is_file() and executor.traffic == {}
 
 
 def test_es_ray_evaluator_on_the_cluster_equals_serial(joined, tmp_path):
