@@ -487,10 +487,11 @@ def check_archive(archive: str | None) -> None:
 
 
 def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
+               ray_files: str | None = None, ray_runtime_env: str | None = None,
                archive: str | None = None):
     from scn.experiments.sweep import make_executor, run_sweep
 
-    ex = make_executor(executor, workers, ray_address)
+    ex = make_executor(executor, workers, ray_address, ray_files, ray_runtime_env)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)"
           + (f"; cells in the archive {archive} are skipped" if archive else ""), flush=True)
@@ -530,6 +531,12 @@ class SweepOptions:
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    ray_files: Literal["auto", "ship", "shared"] | None = None
+    """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
+    come back through Ray; auto (default): each node checks."""
+    ray_runtime_env: str | None = None
+    """With --executor ray: a Ray runtime_env as JSON for every run, how nodes get scn's extras,
+    e.g. '{"pip": ["scn[mujoco]"]}'."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / generations."""
     archive: str | None = None
@@ -558,8 +565,8 @@ class SweepOptions:
             return
         check_archive(self.archive)
         check_envs(sweep)
-        _run_sweep(sweep, self.out, self.executor, self.workers,
-                   self.ray_address, self.archive).raise_for_failures()
+        _run_sweep(sweep, self.out, self.executor, self.workers, self.ray_address,
+                   self.ray_files, self.ray_runtime_env, self.archive).raise_for_failures()
 
 
 @dataclass(frozen=True)
@@ -604,6 +611,12 @@ class ExperimentRunOptions:
     """Runs trained at once (default: local, the CPU count; ray, the cluster's CPUs)."""
     ray_address: str | None = None
     """With --executor ray: 'auto' or HOST:PORT joins a cluster; None starts a local Ray."""
+    ray_files: Literal["auto", "ship", "shared"] | None = None
+    """With --executor ray: shared: nodes see --out; ship: runs train on each node's disk and
+    come back through Ray; auto (default): each node checks."""
+    ray_runtime_env: str | None = None
+    """With --executor ray: a Ray runtime_env as JSON for every run, how nodes get scn's extras,
+    e.g. '{"pip": ["scn[mujoco]"]}'."""
     out: str | None = None
     """Runs directory (default runs/NAME)."""
     dry_run: bool = False
@@ -638,7 +651,7 @@ class ExperimentRunOptions:
         check_archive(self.archive)
         check_envs(sweep, experiment.needs)
         result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address,
-                            self.archive)
+                            self.ray_files, self.ray_runtime_env, self.archive)
         if self.report:  # of whatever finished, also when some runs failed
             if _report_available():
                 from scn.experiments.report import write_report
