@@ -24,7 +24,7 @@ def test_params_json_comparison(capsys):
     # relative to MLP-64, the paper's baseline, wherever it is listed
     assert [r["percent"] for r in rows] == [round(100 * 492 / 5702, 2), 100.0]
     assert {r["percent_of"] for r in rows} == {"mlp-64"}
-    assert rows[0]["log_std"] == 0 and rows[0]["spec"] == "scn-16"
+    assert rows[0]["log_std"] == 0 and rows[0]["spec"] == "scn1-16"  # explicit depth
 
 
 @pytest.mark.parametrize(("policies", "algo", "of", "percent"), [
