@@ -99,12 +99,21 @@ class InferencePolicy:
     """
 
     def __init__(self, policy: Policy, params: Params, obs_norm: RunningMeanStd | None = None,
-                 obs_clip: float = 10.0):
+                 obs_clip: float = 10.0, prev_obs: bool = False):
         self.policy = policy
         self.params = params
         self.obs_norm = obs_norm
         self.obs_clip = obs_clip
+        self.prev_obs = prev_obs
+        """The network reads ``[obs, previous obs]`` (normalised; zeros at an episode's start),
+        as ACKTR's continuous variant trains it: ``raw`` then remembers its last observation,
+        and ``reset`` forgets it (call it at each episode's start)."""
+        self._prev = None
         self._forward = numpy_forward(policy, params)
+
+    def reset(self) -> None:
+        """A new episode begins (forgets the previous observation of a ``prev_obs`` policy)."""
+        self._prev = None
 
     def raw(self, obs: np.ndarray, t: np.ndarray | float | None = None,
             view: View = "full") -> np.ndarray:
@@ -121,6 +130,11 @@ class InferencePolicy:
             obs = self.obs_norm.normalize(obs, self.obs_clip)
         if not self.policy.spec.cnn:
             obs = obs.astype(np.float32, copy=False)
+        if self.prev_obs:
+            prev = self._prev if self._prev is not None and self._prev.shape == obs.shape \
+                else np.zeros_like(obs)
+            self._prev = obs.copy()
+            obs = np.concatenate([obs, prev], axis=-1)
         out = self._forward(obs, None if t is None else np.atleast_1d(t), view)
         return out[0] if single else out
 
@@ -146,6 +160,10 @@ class SumPolicy:
                                f"head; got {first.spec.name} and {q.spec.name}")
         self.parts = parts
         self.policy = first
+
+    def reset(self) -> None:
+        for p in self.parts:
+            p.reset()
 
     def raw(self, obs: np.ndarray, t=None, view: View = "full") -> np.ndarray:
         if view != "full":

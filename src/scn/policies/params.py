@@ -112,4 +112,5 @@ def read_policy_file(path: str | os.PathLike) -> tuple[Policy, Params, RunningMe
 def load_policy(path: str | os.PathLike) -> InferencePolicy:
     """Load a policy file as a numpy-in / numpy-out ``InferencePolicy``."""
     policy, params, norm, doc = read_policy_file(path)
-    return InferencePolicy(policy, params, norm, doc["obs_clip"])
+    prev_obs = bool((doc.get("metadata") or {}).get("prev_obs", False))  # ACKTR (continuous)
+    return InferencePolicy(policy, params, norm, doc["obs_clip"], prev_obs)

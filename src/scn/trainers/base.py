@@ -187,7 +187,8 @@ def check_fields(cfg: Any, *, at_least_one: tuple[str, ...] = (), positive: tupl
 
 
 # built-in trainers: name -> module that defines TRAINER (imported on first use)
-_BUILTIN: dict[str, str] = {"ppo": "scn.trainers.ppo", "es": "scn.trainers.es"}
+_BUILTIN: dict[str, str] = {"ppo": "scn.trainers.ppo", "es": "scn.trainers.es",
+                            "acktr": "scn.trainers.acktr"}
 _REGISTRY: dict[str, Trainer] = {}
 
 

@@ -361,8 +361,9 @@ class HostCollector:
 
 
 # -- the learner (scn.trainers.base runs the loop) ---------------------------------------------
-def make_collector(run: RunSpec, cfg: PPOConfig) -> tuple[Collector, Policy]:
-    """``(collector, policy)`` for the run's env and backend (host envs, or XLA for JAX envs)."""
+def make_collector(run: RunSpec, cfg: PPOConfig, family: str = "ppo") -> tuple[Collector, Policy]:
+    """``(collector, policy)`` for the run's env and backend (host envs, or XLA for JAX envs);
+    ``family``: the policy family (ACKTR's discrete variant reuses this rollout)."""
     from scn.envs import check_env_id, is_jax_env
 
     if run.backend == "jax":
@@ -377,11 +378,11 @@ def make_collector(run: RunSpec, cfg: PPOConfig) -> tuple[Collector, Policy]:
         from scn.trainers.jax_collector import JaxCollector
 
         env = make_jax_env(run.env_id)
-        policy = make_policy(run.policy, "ppo", *spaces(env))
+        policy = make_policy(run.policy, family, *spaces(env))
         return JaxCollector(env, policy, cfg, run.seed + 1), policy
     envs = make_host_envs(run.env_id, cfg.num_envs, run.seed, run.backend)
     try:
-        policy = make_policy(run.policy, "ppo", envs.observation_space, envs.action_space)
+        policy = make_policy(run.policy, family, envs.observation_space, envs.action_space)
     except BaseException:
         envs.close()
         raise

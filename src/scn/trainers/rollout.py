@@ -105,6 +105,7 @@ def play_episodes(policy: InferencePolicy, env: gym.Env, episodes: int = 10,
     returns, lengths = [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
+        policy.reset()
         total, steps, done = 0.0, 0, False
         while not done:
             if obs_noise:
