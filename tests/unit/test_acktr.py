@@ -95,7 +95,7 @@ def test_one_example_kfac_block_is_the_exact_fisher_block():
     policy, params = tiny_policy()
     b = batch(1)
     for (a, g), (x, dy) in zip(kfac_factors(policy, params, b),
-                               layer_inputs_and_output_grads(policy, params, b)):
+                               layer_inputs_and_output_grads(policy, params, b), strict=False):
         vec = np.kron(homogeneous(x)[0], np.asarray(dy, np.float64)[0])  # row-major [W; b]
         np.testing.assert_allclose(np.kron(a, g), np.outer(vec, vec), rtol=1e-4, atol=1e-6)
 
@@ -108,7 +108,7 @@ def test_kfac_factors_are_the_batch_means_of_the_exact_fishers_factors():
     params["params"]["log_std"] = jnp.asarray([0.5, -0.7])
     b = batch(7, 1)
     for (a, g), (x, dy) in zip(kfac_factors(policy, params, b),
-                               layer_inputs_and_output_grads(policy, params, b)):
+                               layer_inputs_and_output_grads(policy, params, b), strict=False):
         xh, dy = homogeneous(x), np.asarray(dy, np.float64)
         np.testing.assert_allclose(a, xh.T @ xh / len(xh), rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(g, dy.T @ dy / len(dy), rtol=1e-4, atol=1e-6)
@@ -140,7 +140,7 @@ def test_step_is_baselines_preconditioned_and_clipped_update():
     grads = jax.tree.map(lambda x: np.asarray(x, np.float64), jax.grad(loss)(params, None, b))
     body = grads["params"]["body"]
     u, g = {}, {}
-    for (a, gf), name in zip(factors, ("hidden_0", "hidden_1", "out")):
+    for (a, gf), name in zip(factors, ("hidden_0", "hidden_1", "out"), strict=False):
         stacked = np.vstack([body[name]["kernel"], body[name]["bias"][None]])
         u[name], g[name] = exact_kfac_direction(a, gf, stacked, damping), stacked
     u["log_std"] = grads["params"]["log_std"] / (1 + damping)

@@ -58,6 +58,12 @@ def train(*extra: str) -> list[str]:
     return [*TRAIN, "--out", "out/run", *extra]
 
 
+def train_acktr(*extra: str) -> list[str]:
+    """``scn train --algo acktr`` with a valid ACKTR run into ``out/run``, then ``extra``."""
+    return ["train", "--env", "Pendulum-v1", "--algo", "acktr", "--total-timesteps", "512",
+            "--seed", "0", "--no-progress", "--out", "out/run", *extra]
+
+
 def train_es(*extra: str) -> list[str]:
     """``scn train --algo es`` with a valid ES run into ``out/run``, then ``extra``."""
     return ["train", "--env", "Pendulum-v1", "--algo", "es", "--total-timesteps", "512",
@@ -82,7 +88,21 @@ REFUSED: list[tuple[list[str], str]] = [
     (train("--env", ""), "unknown env id ''"),
     (train("--env", "Nope-v0"), "unknown env id 'Nope-v0'"),
     (train("--backend", "jax"), "JAX-native env"),
-    (train("--algo", "acktr"), "unknown algo 'acktr'"),
+    # -- train: ACKTR (a backend it lacks, an action space its variant cannot drive, nonsense)
+    (train_acktr("--backend", "envpool"), "supports backend gymnasium only"),
+    (train_acktr("--backend", "jax"), "supports backend gymnasium only"),
+    (train_acktr("--acktr.variant", "discrete"), "needs a Discrete action space"),
+    (train_acktr("--env", "CartPole-v1", "--acktr.variant", "continuous"),
+     "needs a Box action space"),
+    (train_acktr("--env", "CartPole-v1", "--total-timesteps", "100"),
+     "less than one ACKTR iteration"),
+    (train_acktr("--policy", "cnn-scn-8"), "needs image observations"),
+    (train_acktr("--acktr.desired-kl", "0"), "desired_kl must be finite and positive"),
+    (train_acktr("--acktr.momentum", "1"), "momentum must be in [0, 1)"),
+    (train_acktr("--acktr.step-size", "2"), "must lie within [step_size_min, step_size_max]"),
+    (train_acktr("--acktr.vf-iters", "0"), "vf_iters must be an integer of at least 1"),
+    (train_acktr("--acktr.step-size-factor", "0.5"), "step_size_factor must be greater than 1"),
+    (train_acktr("--ppo.ent-coef", "0.1"), "--ppo.ent-coef set ppo settings"),
     (train("--algo", "foo"), "unknown algo 'foo'"),
     (train_es("--ppo.ent-coef", "0.1"), "--ppo.ent-coef set ppo settings"),
     # -- train: the policy spec
@@ -191,7 +211,7 @@ REFUSED: list[tuple[list[str], str]] = [
     ([*SWEEP, "--seeds", ""], "empty grid: no seeds"),
     ([*SWEEP, "--envs", ""], "empty grid: no envs"),
     ([*SWEEP, "--envs", "Nope-v0"], "unknown env id 'Nope-v0'"),
-    ([*SWEEP, "--algos", "foo"], "trains with ppo, es only"),
+    ([*SWEEP, "--algos", "foo"], "trains with ppo, es, acktr only"),
     ([*SWEEP, "--algos", ""], "empty grid: no algos"),
     ([*SWEEP, "--policies", "foo"], "unknown policy spec 'foo'"),
     ([*SWEEP, "--policies", ""], "empty grid: no policies"),

@@ -149,7 +149,7 @@ def test_registry_lists_every_set():
     ({"seeds": (1, -2)}, "non-negative"),
     ({"envs": ()}, "empty grid: no envs"),
     ({"algos": ()}, "empty grid: no algos"),
-    ({"algos": ("acktr",)}, "trains with ppo, es only"),
+    ({"algos": ("a2c",)}, "trains with ppo, es, acktr only"),
     ({"sizes": (0,)}, "sizes must be positive"),
     ({"overrides": {"ppo": {"num_stepz": 3}}}, "has no field(s) num_stepz"),
     ({"overrides": {"ppo": {"num_minibatches": 7}}}, "must divide"),

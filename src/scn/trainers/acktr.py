@@ -44,7 +44,7 @@ from flax import serialization
 from flax.traverse_util import flatten_dict, unflatten_dict
 
 from scn.errors import ScnError
-from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
+from scn.policies import make_critic, make_policy, numpy_forward, save_policy
 from scn.policies.modules import AMPLITUDE, BIAS, BODY, KERNEL, LOG_STD
 from scn.policies.policy import ActionSpace
 from scn.running_stats import RunningMeanStd
@@ -257,7 +257,7 @@ def baselines_init(params, key: jax.Array):
     flat = flatten_dict(params)
     keys = jax.random.split(key, len(flat))
     out = {}
-    for k, (path, x) in zip(keys, flat.items()):
+    for k, (path, x) in zip(keys, flat.items(), strict=False):
         if path[-1] == KERNEL and np.ndim(x) == 2 and BODY in path:
             out[path] = normc(0.1 if _mean_layer(path) else 1.0)(k, x.shape)
         else:
@@ -366,6 +366,7 @@ class ContinuousACKTR:
             kf.register_value(v, jax.random.normal(rng, v.shape))
             return jnp.mean(v)
 
+        self.losses = {"policy": (pi_loss, pi_fisher), "vf": (vf_loss, vf_fisher)}  # benchmarks
         pi_batch = {"obs": jnp.zeros((cap, policy.obs_shape[0])),
                     "actions": jnp.zeros((cap, policy.action.dim)), "adv": jnp.zeros(cap),
                     "mask": jnp.ones(cap)}

@@ -229,18 +229,19 @@ class KfacStep:
 
     def state_dict(self) -> dict:
         leaves = jax.device_get(jax.tree.leaves(self.state))
-        return {"count": self.count, "last_lr": self.last_lr, "leaves": {str(i): np.asarray(x) for i, x in
-                                                enumerate(leaves)}}
+        return {"count": self.count, "last_lr": self.last_lr,
+                "leaves": {str(i): np.asarray(x) for i, x in enumerate(leaves)}}
 
     def load_state_dict(self, d: dict, where: str) -> None:
         template = jax.tree.leaves(self.state)
         leaves = [d["leaves"].get(str(i)) for i in range(len(template))]
+        pairs = list(zip(leaves, template, strict=True))
         if len(d["leaves"]) != len(template) or any(
-                x is None or np.shape(x) != np.shape(t) for x, t in zip(leaves, template)):
+                x is None or np.shape(x) != np.shape(t) for x, t in pairs):
             raise ScnError(f"the K-FAC state in {where} does not match this version's layout "
                            "(written by another scn version?); it cannot be resumed: start a new "
                            "run")
         self.state = jax.tree.unflatten(self.treedef, [
-            jnp.asarray(x, dtype=getattr(t, "dtype", None)) for x, t in zip(leaves, template)])
+            jnp.asarray(x, dtype=getattr(t, "dtype", None)) for x, t in pairs])
         self.count = int(d["count"])
         self.last_lr = float(d["last_lr"])

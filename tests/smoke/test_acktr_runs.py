@@ -1,0 +1,102 @@
+"""ACKTR runs: SIGKILL + resume is bit-identical, eval with noise and module views, the discrete
+variant, and learning: SCN-16 and MLP-64 balance InvertedPendulum-v5."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from scn.evaluate import evaluate, load_run
+from scn.trainers import RunSpec, train
+from scn.trainers.acktr import ACKTRConfig
+
+TIMING = ("wall_time_s", "steps_per_second")
+# the continuous variant, shrunk: batches of > 200 steps, 3 value updates per iteration
+SMALL = ["--acktr.batch-steps", "200", "--acktr.vf-iters", "3"]
+
+
+def train_args(out, steps=1200, extra=()):
+    return ["train", "--algo", "acktr", "--env", "InvertedPendulum-v5", "--policy", "scn-16",
+            "--seed", "5", "--total-timesteps", str(steps), "--out", str(out),
+            "--checkpoint-every", "1", "--no-progress", *SMALL, *extra]
+
+
+def progress_rows(path: Path) -> list[dict]:
+    with open(path / "progress.csv", newline="") as f:
+        return [{k: v for k, v in row.items() if k not in ("sps", "wall_s")}
+                for row in csv.DictReader(f)]
+
+
+def untimed(path: Path) -> dict:
+    return {k: v for k, v in json.loads((path / "summary.json").read_text()).items()
+            if k not in TIMING}
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory, scn_cli):
+    out = tmp_path_factory.mktemp("acktr") / "run"
+    res = scn_cli(*train_args(out))
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_progress_has_the_acktr_columns(reference_run):
+    rows = progress_rows(reference_run)
+    assert len(rows) >= 5
+    assert {"kl", "step_size", "trust_scale", "ev_before", "ev_after", "policy_loss",
+            "vf_loss", "batch_episodes"} <= set(rows[0])
+    assert all(int(r["timesteps"]) - int(p["timesteps"]) > 200 for p, r in zip(
+        [{"timesteps": 0}, *rows], rows, strict=False))  # whole episodes, > batch_steps each
+    assert float(rows[0]["step_size"]) == 0.03  # Baselines' initial step size
+    summary = json.loads((reference_run / "summary.json").read_text())
+    assert summary["algo"] == "acktr" and summary["variant"] == "continuous"
+
+
+def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigkill_after_rows):
+    out = tmp_path / "killed"
+    sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out)], out, rows=3)
+    res = scn_cli(*train_args(out, extra=("--resume",)))
+    assert res.returncode == 0, res.stderr
+    # params, ZFilter statistics, K-FAC state, step size and both generators resume bit for bit
+    assert (out / "policy.scn").read_bytes() == (reference_run / "policy.scn").read_bytes()
+    assert (out / "episodes.csv").read_bytes() == (reference_run / "episodes.csv").read_bytes()
+    assert progress_rows(out) == progress_rows(reference_run)
+    assert untimed(out) == untimed(reference_run)
+
+
+def test_eval_with_noise_and_module_views(reference_run):
+    policy, config = load_run(reference_run)
+    assert policy.prev_obs and config["acktr"]["prev_obs"]
+    for view in ("full", "linear", "nonlinear"):
+        res = evaluate(policy, "InvertedPendulum-v5", episodes=2, action_noise=0.1, view=view)
+        assert len(res.returns) == 2 and all(n >= 1 for n in res.lengths)
+    again = evaluate(policy, "InvertedPendulum-v5", episodes=2, action_noise=0.1)
+    assert again.returns == evaluate(policy, "InvertedPendulum-v5", episodes=2,
+                                     action_noise=0.1).returns
+
+
+def test_discrete_variant_runs(tmp_path):
+    out = tmp_path / "cartpole"
+    cfg = ACKTRConfig(num_envs=4, num_steps=8)
+    s = train(RunSpec("CartPole-v1", "scn-8", 1, 128, checkpoint_every=2), cfg, str(out))
+    assert s.timesteps == 128 and s.extra["variant"] == "discrete"
+    rows = progress_rows(out)
+    assert len(rows) == 4 and {"learning_rate", "kl", "trust_scale", "ev_after"} <= set(rows[0])
+    assert float(rows[0]["learning_rate"]) == 0.25 > float(rows[-1]["learning_rate"])
+    policy, _ = load_run(out)
+    assert len(evaluate(policy, "CartPole-v1", episodes=1).returns) == 1
+
+
+@pytest.mark.parametrize("spec", ["scn-16", "mlp-64"])
+def test_acktr_balances_the_inverted_pendulum(tmp_path, spec):
+    """40k steps of the continuous variant with batches of 1,000 steps and a KL target of 0.01
+    (Baselines': 2,500 and 0.002, which need several times more steps here) take both policies
+    to the deterministic return of 1,000 (the most there is) on fresh reset seeds."""
+    cfg = ACKTRConfig(batch_steps=1000, desired_kl=0.01, kl_clip=0.1)
+    out = tmp_path / spec
+    train(RunSpec("InvertedPendulum-v5", spec, 1, 40_000, checkpoint_every=100), cfg, str(out))
+    policy, _ = load_run(out)
+    res = evaluate(policy, "InvertedPendulum-v5", episodes=5, seed=100)
+    assert res.mean >= 950, res.returns
