@@ -18,6 +18,10 @@ train() {  # ENV: a short PPO run with warnings as errors, into a fresh run dire
 }
 "${pip[@]}" "$wheel"
 train Pendulum-v1
+# ACKTR imports kfac-jax (and TensorFlow Probability's JAX substrate) only when it trains
+PYTHONWARNINGS=error XDG_CACHE_HOME="$work/cache" "$work/venv/bin/scn" train --algo acktr \
+  --env Pendulum-v1 --total-timesteps 600 --acktr.batch-steps 200 --acktr.vf-iters 2 \
+  --no-progress --out "$work/runs/acktr"
 "${pip[@]}" "$wheel[mujoco]"
 train Hopper-v5
 echo "wheel: core and [mujoco] install and train"

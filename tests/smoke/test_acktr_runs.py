@@ -1,5 +1,5 @@
 """ACKTR runs: SIGKILL + resume is bit-identical, eval with noise and module views, the discrete
-variant, and learning: SCN-16 and MLP-64 balance InvertedPendulum-v5."""
+variant (learning: tests/learning/test_acktr_learns.py)."""
 
 import csv
 import json
@@ -13,6 +13,9 @@ from scn.trainers import RunSpec, train
 from scn.trainers.acktr import ACKTRConfig
 
 TIMING = ("wall_time_s", "steps_per_second")
+# an ACKTR process compiles two kfac-jax optimizers (about 20 s on a quiet 2-core machine);
+# generous limits for a machine shared with other work
+SLOW = 900
 # the continuous variant, shrunk: batches of > 200 steps, 3 value updates per iteration
 SMALL = ["--acktr.batch-steps", "200", "--acktr.vf-iters", "3"]
 
@@ -37,7 +40,7 @@ def untimed(path: Path) -> dict:
 @pytest.fixture(scope="module")
 def reference_run(tmp_path_factory, scn_cli):
     out = tmp_path_factory.mktemp("acktr") / "run"
-    res = scn_cli(*train_args(out))
+    res = scn_cli(*train_args(out), timeout=SLOW)
     assert res.returncode == 0, res.stderr
     return out
 
@@ -56,8 +59,9 @@ def test_progress_has_the_acktr_columns(reference_run):
 
 def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigkill_after_rows):
     out = tmp_path / "killed"
-    sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out)], out, rows=3)
-    res = scn_cli(*train_args(out, extra=("--resume",)))
+    sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out)], out, rows=3,
+                       timeout=SLOW)
+    res = scn_cli(*train_args(out, extra=("--resume",)), timeout=SLOW)
     assert res.returncode == 0, res.stderr
     # params, ZFilter statistics, K-FAC state, step size and both generators resume bit for bit
     assert (out / "policy.scn").read_bytes() == (reference_run / "policy.scn").read_bytes()
@@ -87,16 +91,3 @@ def test_discrete_variant_runs(tmp_path):
     assert float(rows[0]["learning_rate"]) == 0.25 > float(rows[-1]["learning_rate"])
     policy, _ = load_run(out)
     assert len(evaluate(policy, "CartPole-v1", episodes=1).returns) == 1
-
-
-@pytest.mark.parametrize("spec", ["scn-16", "mlp-64"])
-def test_acktr_balances_the_inverted_pendulum(tmp_path, spec):
-    """40k steps of the continuous variant with batches of 1,000 steps and a KL target of 0.01
-    (Baselines': 2,500 and 0.002, which need several times more steps here) take both policies
-    to the deterministic return of 1,000 (the most there is) on fresh reset seeds."""
-    cfg = ACKTRConfig(batch_steps=1000, desired_kl=0.01, kl_clip=0.1)
-    out = tmp_path / spec
-    train(RunSpec("InvertedPendulum-v5", spec, 1, 40_000, checkpoint_every=100), cfg, str(out))
-    policy, _ = load_run(out)
-    res = evaluate(policy, "InvertedPendulum-v5", episodes=5, seed=100)
-    assert res.mean >= 950, res.returns

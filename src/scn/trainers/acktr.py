@@ -68,6 +68,9 @@ class ACKTRConfig:
     """Policy (continuous) / joint (discrete) K-FAC damping, Baselines' epsilon."""
     stats_decay: float = 0.99
     """Decay of the moving average of the policy's (discrete: joint) Kronecker factors."""
+    tf_momentum: bool = True
+    """Momentum as Baselines' TF optimizer: a changed learning rate rescales the accumulated
+    velocity too (scn.trainers.acktr_kfac); off: kfac-jax's own momentum, for comparison."""
     # -- continuous (acktr_cont, run_mujoco)
     batch_steps: int = 2500
     """Continuous: collect whole episodes until more than this many steps are in."""
@@ -375,7 +378,8 @@ class ContinuousACKTR:
         self.pi_opt = kf.KfacStep(kf.make_optimizer(
             pi_loss, pi_fisher, clip_kl=cfg.kl_clip, momentum=cfg.momentum,
             stats_decay=cfg.stats_decay, inverse_every=cfg.inverse_every, estimator_rows=rows),
-            self.pi_params, pi_batch, jax.random.key(0), f"policy {run.policy}")
+            self.pi_params, pi_batch, jax.random.key(0), f"policy {run.policy}",
+            cfg.tf_momentum)
         self.vf_opt = kf.KfacStep(kf.make_optimizer(
             vf_loss, vf_fisher, clip_kl=cfg.vf_kl_clip, momentum=cfg.momentum,
             stats_decay=cfg.vf_stats_decay, inverse_every=cfg.vf_inverse_every,
@@ -588,7 +592,7 @@ class DiscreteACKTR:
             loss, fisher, clip_kl=cfg.trust_kl, momentum=cfg.momentum,
             stats_decay=cfg.stats_decay, inverse_every=cfg.discrete_inverse_every,
             max_grad_norm=cfg.max_grad_norm), self.params, self._template(), jax.random.key(0),
-            f"policy {run.policy} and value net")
+            f"policy {run.policy} and value net", cfg.tf_momentum)
 
         @jax.jit
         def prepare(params, batch):

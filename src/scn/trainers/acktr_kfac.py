@@ -204,8 +204,9 @@ class KfacStep:
     leaves for the checkpoint (its structure comes from ``init`` on a batch of the same shapes).
     """
 
-    def __init__(self, optimizer, params, batch, rng: jax.Array, what: str):
-        self.optimizer = optimizer
+    def __init__(self, optimizer, params, batch, rng: jax.Array, what: str,
+                 tf_momentum: bool = True):
+        self.optimizer, self.tf_momentum = optimizer, tf_momentum
         self.state = optimizer.init(params, rng, batch)
         check_registered(optimizer, params, what)
         self.treedef = jax.tree.structure(self.state)
@@ -214,7 +215,7 @@ class KfacStep:
 
     def step(self, params, batch, rng: jax.Array, learning_rate: float, momentum: float,
              damping: float):
-        if self.last_lr > 0 and learning_rate != self.last_lr:  # TF momentum: see the docstring
+        if self.tf_momentum and self.last_lr > 0 and learning_rate != self.last_lr:  # docstring
             ratio = learning_rate / self.last_lr
             state = self.state.copy()
             state.velocities = jax.tree.map(lambda v: v * ratio, state.velocities)
