@@ -52,10 +52,11 @@ def step_parts(loss, estimator_loss, params, batch, cfg_kwargs: dict, lr: float,
                repeats: int) -> dict[str, float]:
     """Seconds per K-FAC step: update alone, curvature statistics, one eigendecomposition."""
     def per_step(kind: str) -> list[float]:
-        opt = kf.make_optimizer(loss, estimator_loss, **cfg_kwargs)
+        opt = kf.make_optimizer(loss, estimator_loss, **cfg_kwargs,
+                                modifiable_attribute_exceptions=("_curvature_update_period",))
+        step = kf.KfacStep(opt, params, batch, jax.random.key(0), "bench")
         if kind == "no_stats":
             opt._curvature_update_period = 10 ** 9  # statistics never refreshed
-        step = kf.KfacStep(opt, params, batch, jax.random.key(0), "bench")
         p = jax.tree.map(np.copy, params)
         times = []
         for i in range(2 * repeats + 2):
@@ -119,19 +120,23 @@ def main() -> None:
     ppo = PPOLearner(run, PPOConfig())
     try:
         sps = timed_iterations({"acktr": acktr, "ppo": ppo}, args.iterations)
+        print_speed(args, sps)
         split = acktr_split(acktr, args.repeats)
     finally:
         acktr.close()
         ppo.close()
-    print("| env | policy | ACKTR steps/s | PPO steps/s | ACKTR cost per step / PPO's |")
-    print("| --- | --- | ---: | ---: | ---: |")
-    print(f"| {args.env} | {args.policy} | {sps['acktr']:.0f} | {sps['ppo']:.0f} | "
-          f"{sps['ppo'] / sps['acktr']:.2f} |")
     total = sum(split.values())
     print("\n| ACKTR part (per 2,500-step iteration) | ms | share |")
     print("| --- | ---: | ---: |")
     for k, v in split.items():
         print(f"| {k} | {1e3 * v:.1f} | {100 * v / total:.0f}% |")
+
+
+def print_speed(args, sps: dict) -> None:
+    print("| env | policy | ACKTR steps/s | PPO steps/s | ACKTR cost per step / PPO's |")
+    print("| --- | --- | ---: | ---: | ---: |")
+    print(f"| {args.env} | {args.policy} | {sps['acktr']:.0f} | {sps['ppo']:.0f} | "
+          f"{sps['ppo'] / sps['acktr']:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

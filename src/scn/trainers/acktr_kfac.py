@@ -114,7 +114,7 @@ def trust_region_scale(learning_rate: float, clip_kl: float, precon_grad_dot_gra
 
 def make_optimizer(loss: Callable, estimator_loss: Callable, *, clip_kl: float, momentum: float,
                    stats_decay: float, inverse_every: int, estimator_rows: int | None = None,
-                   max_grad_norm: float = 0.0):
+                   max_grad_norm: float = 0.0, **extra):
     """A kfac-jax optimizer that steps like Baselines' ``KfacOptimizer``.
 
     Args:
@@ -128,6 +128,7 @@ def make_optimizer(loss: Callable, estimator_loss: Callable, *, clip_kl: float, 
         estimator_rows: the number of rows ``estimator_loss`` reads (a fixed-size slice of a
             padded batch); ``None``: the batch's leading size.
         max_grad_norm: clip the gradient's global norm before preconditioning (0: off).
+        extra: more ``kfac_jax.Optimizer`` arguments (benchmarks/acktr_speed.py).
     """
     kfac_jax = kfac()
     grad_fn = jax.value_and_grad(loss)
@@ -149,7 +150,7 @@ def make_optimizer(loss: Callable, estimator_loss: Callable, *, clip_kl: float, 
         use_exact_inverses=True, norm_constraint=baselines_clip_args(1.0, momentum, clip_kl)[1],
         curvature_ema=stats_decay, curvature_update_period=1, inverse_update_period=inverse_every,
         num_burnin_steps=0, multi_device=False,
-        layer_tag_to_block_ctor={"generic": kfac_jax.ScaledIdentity}, **kwargs)
+        layer_tag_to_block_ctor={"generic": kfac_jax.ScaledIdentity}, **kwargs, **extra)
 
 
 def check_registered(optimizer, params, what: str) -> None:
