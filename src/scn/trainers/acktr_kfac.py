@@ -43,9 +43,11 @@ One detail kfac-jax does differently is put back by hand: with a changing learni
 KL-adaptive step size, the annealed rate) TF's momentum multiplies the whole accumulated velocity
 by the current rate, while kfac-jax keeps the velocity of the last step as it was. ``KfacStep``
 rescales kfac-jax's velocity by ``lr_new / lr_old`` before each step, which makes the two the
-same update. It matters: without it the continuous policy's KL stays high after the rule shrinks
-the step size (the velocity of the large early steps lingers), and the rule keeps shrinking it
-by orders of magnitude (InvertedPendulum, 40k steps: step size 0.03 -> 7e-5).
+same update (``ACKTRConfig.tf_momentum``, on by default). It matters to the step-size rule
+(docs/results.md): on InvertedPendulum-v5 (Baselines' settings, seed 1, 40k steps) kfac-jax's own
+momentum keeps the KL at 0.02-0.03, ten times the target, while the rule cuts the step size from
+0.03 to 0.006; with the rescaling the KL settles at the target (0.0025-0.0029) and the step size
+stays at 0.03.
 
 kfac-jax 0.0.8 was written against a JAX whose ``Primitive.get_bind_params`` returned
 ``(subfuns, params)``; JAX 0.10 returns the params alone (call primitives carry their
