@@ -45,9 +45,9 @@ by the current rate, while kfac-jax keeps the velocity of the last step as it wa
 rescales kfac-jax's velocity by ``lr_new / lr_old`` before each step, which makes the two the
 same update (``ACKTRConfig.tf_momentum``, on by default). It matters to the step-size rule
 (docs/results.md): on InvertedPendulum-v5 (Baselines' settings, seed 1, 40k steps) kfac-jax's own
-momentum keeps the KL at 0.02-0.03, ten times the target, while the rule cuts the step size from
-0.03 to 0.006; with the rescaling the KL settles at the target (0.0025-0.0029) and the step size
-stays at 0.03.
+momentum keeps the KL at 0.020-0.037 over the last 8 iterations, ten times the target, while the
+rule cuts the step size from 0.23 to 0.006; with the rescaling the KL stays near the target
+(0.0024-0.0049) and the step size ends at its initial 0.03.
 
 kfac-jax 0.0.8 was written against a JAX whose ``Primitive.get_bind_params`` returned
 ``(subfuns, params)``; JAX 0.10 returns the params alone (call primitives carry their
