@@ -3,7 +3,7 @@
 An ``EnvFamily`` says how its ids are recognised, which module and pip extra its simulator needs,
 how its ids are registered with Gymnasium, and what is done to each env made (setup, wrappers).
 ``make_env``, the vector envs (``scn.envs.vector``) and the missing-extra messages all read
-``FAMILIES``; a new family (a PyBullet port, Atari preprocessing) is one ``register_family``
+``FAMILIES``; a new family (e.g. Atari preprocessing) is one ``register_family``
 call. Ids of no family are plain Gymnasium ids (classic control, anything the user registered).
 """
 
@@ -70,6 +70,10 @@ def _register_ale() -> None:
     gym.register_envs(importlib.import_module("ale_py"))
 
 
+def _pybullet():
+    return importlib.import_module("scn.envs.pybullet")
+
+
 def _register_driving() -> None:
     from scn.envs.jax_envs import register_all
 
@@ -77,6 +81,10 @@ def _register_driving() -> None:
 
 
 FAMILIES: list[EnvFamily] = [
+    # before "driving": scn/AtlasForwardWalkBulletEnv-v0 is ours too, but a PyBullet env
+    EnvFamily("pybullet", lambda i: i.endswith("BulletEnv-v0"), module="pybullet_envs_gymnasium",
+              extra="roboschool", register=lambda: _pybullet().register(),
+              wrap=lambda env: _pybullet().wrap(env)),
     EnvFamily("mujoco", lambda i: i.split("-v")[0] in _MUJOCO_NAMES, module="mujoco",
               extra="mujoco", setup=_quiet_mujoco),
     EnvFamily("driving", lambda i: i.startswith("scn/"), register=_register_driving),

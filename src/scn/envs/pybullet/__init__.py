@@ -1,0 +1,81 @@
+"""The Roboschool family on PyBullet: ``pybullet-envs-gymnasium``'s locomotion tasks and our
+``scn/AtlasForwardWalkBulletEnv-v0`` (``scn.envs.pybullet.atlas``).
+
+The package's walkers keep Roboschool's robots, observations and reward code on PyBullet; the
+paper's six Roboschool v1 tasks map to ``ROBOSCHOOL_IDS``. Nothing here imports pybullet at module
+import time: the family (``scn.envs.make``) calls ``register`` once an id of it is used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+
+import gymnasium as gym
+
+from scn.envs.pybullet.assets import FETCH_COMMAND, assets_root, fetch_roboschool
+
+ATLAS_ID = "scn/AtlasForwardWalkBulletEnv-v0"
+
+ROBOSCHOOL_IDS = ("HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "HalfCheetahBulletEnv-v0",
+                  "AntBulletEnv-v0", "HumanoidBulletEnv-v0", ATLAS_ID)
+"""The paper's Roboschool tasks, in Table 1's order."""
+
+PAPER_NAMES = {"HopperBulletEnv-v0": "Roboschool Hopper",
+               "Walker2DBulletEnv-v0": "Roboschool Walker2d",
+               "HalfCheetahBulletEnv-v0": "Roboschool HalfCheetah",
+               "AntBulletEnv-v0": "Roboschool Ant",
+               "HumanoidBulletEnv-v0": "Roboschool Humanoid",
+               ATLAS_ID: "Roboschool AtlasForwardWalk"}
+"""Each task's row name in the paper's tables."""
+
+
+def is_bullet_id(env_id: str) -> bool:
+    """Whether an id belongs to the family (the package's ids and ours end the same way)."""
+    return env_id.endswith("BulletEnv-v0")
+
+
+def register() -> None:
+    """Register the package's ids (its import does) and the Atlas id; idempotent."""
+    import pybullet_envs_gymnasium  # noqa: F401  (registers HopperBulletEnv-v0, ...)
+
+    if ATLAS_ID not in gym.registry:
+        gym.register(ATLAS_ID, entry_point="scn.envs.pybullet.atlas:AtlasForwardWalkBulletEnv",
+                     max_episode_steps=1000)
+
+
+@contextlib.contextmanager
+def _stdout_to_devnull():
+    """Send file descriptor 1 to /dev/null: PyBullet's C code prints 'argv[0]=' on stdout at
+    every physics-client connection, which would corrupt our stdout (``--json`` output, CSV)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+class QuietConnect(gym.Wrapper):
+    """Silences the physics-client connection, which the package's envs make at their first
+    reset (every later reset finds the client connected and costs nothing extra)."""
+
+    def reset(self, **kwargs):
+        if getattr(self.env.unwrapped, "physicsClientId", 0) < 0:
+            with _stdout_to_devnull():
+                return self.env.reset(**kwargs)
+        return self.env.reset(**kwargs)
+
+
+def wrap(env: gym.Env) -> gym.Env:
+    """What every env of the family gets."""
+    return QuietConnect(env)
+
+
+__all__ = ["ATLAS_ID", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS", "QuietConnect",
+           "assets_root", "fetch_roboschool", "is_bullet_id", "register", "wrap"]
