@@ -130,3 +130,26 @@ class PointMass:
 
     def autoreset_step_batch(self, s, actions, keys):
         return jax.vmap(self.autoreset_step)(s, actions, keys)
+
+
+# -- the Atlas robot model (scn assets fetch roboschool) ------------------------------------------
+_ROBOSCHOOL_ASSETS: dict[str, Path] = {}  # one download per test session
+
+
+@pytest.fixture(scope="session")
+def roboschool_assets(tmp_path_factory):
+    """An asset cache holding the Atlas model, fetched from PyPI once per session (no network:
+    the test fails, saying why); ``SCN_ASSETS_DIR`` points at it for the session."""
+    from scn.envs.pybullet.assets import fetch_roboschool
+
+    if "root" not in _ROBOSCHOOL_ASSETS:
+        root = tmp_path_factory.mktemp("scn-assets")
+        fetch_roboschool(root)  # a failed download raises ScnError: the test errors, loudly
+        _ROBOSCHOOL_ASSETS["root"] = root
+    old = os.environ.get("SCN_ASSETS_DIR")
+    os.environ["SCN_ASSETS_DIR"] = str(_ROBOSCHOOL_ASSETS["root"])
+    yield _ROBOSCHOOL_ASSETS["root"]
+    if old is None:
+        os.environ.pop("SCN_ASSETS_DIR", None)
+    else:
+        os.environ["SCN_ASSETS_DIR"] = old

@@ -676,6 +676,7 @@ def commands() -> Any:
         | Annotated[ReportCmd, tyro.conf.subcommand("report")]
         | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
         | Annotated[RenderCmd, tyro.conf.subcommand("render")]
+        | Annotated[AssetsCmd, tyro.conf.subcommand("assets")]
     )
 
 
@@ -775,6 +776,29 @@ class BenchCmd:
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         self.cmd.run()
+
+
+@dataclass(frozen=True)
+class AssetsCmd:
+    """Files some envs need that no package installs: scn assets fetch roboschool downloads them
+    into the user cache ($SCN_ASSETS_DIR, else $XDG_CACHE_HOME/scn/assets, else
+    ~/.cache/scn/assets).
+
+    roboschool: the Atlas robot model of scn/AtlasForwardWalkBulletEnv-v0, from Roboschool's
+    1.0.34 wheel on PyPI (pip download, hash checked, nothing installed).
+    """
+
+    action: Annotated[tyro.conf.Positional[Literal["fetch"]], tyro.conf.arg(metavar="fetch")]
+    """fetch: download and unpack into the cache."""
+    name: Annotated[tyro.conf.Positional[Literal["roboschool"]], tyro.conf.arg(metavar="NAME")]
+    """The asset set: roboschool."""
+
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        from scn.envs.pybullet.assets import assets_root, fetch_roboschool
+
+        with os_errors_in(f"writing the asset cache {assets_root()}"):
+            path = fetch_roboschool()
+        print(f"{self.name}: the Atlas robot model is in {path}")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import os
 import sys
 
 import gymnasium as gym
+import numpy as np
 
 from scn.envs.pybullet.assets import FETCH_COMMAND, assets_root, fetch_roboschool
 
@@ -61,21 +62,36 @@ def _stdout_to_devnull():
         os.close(devnull)
 
 
-class QuietConnect(gym.Wrapper):
-    """Silences the physics-client connection, which the package's envs make at their first
-    reset (every later reset finds the client connected and costs nothing extra)."""
+class FirstReset(gym.Wrapper):
+    """Two fixes to the first reset of a PyBullet env, where the package connects its physics
+    client and, for its walkers, loads the robot:
+
+    * the connection prints on stdout from C; it is silenced;
+    * a walker adds the floor to the robot's parts only after computing the first observation
+      and potential, and every later ``calc_state`` averages the floor's position into the body
+      position. The first step of the first episode would then see a spurious progress reward
+      (and that episode would differ from the same seed's episode later): observation and
+      potential are recomputed as every later reset computes them, so that an episode depends
+      on its seed alone.
+    """
 
     def reset(self, **kwargs):
-        if getattr(self.env.unwrapped, "physicsClientId", 0) < 0:
-            with _stdout_to_devnull():
-                return self.env.reset(**kwargs)
-        return self.env.reset(**kwargs)
+        u = self.env.unwrapped
+        if getattr(u, "physicsClientId", 0) >= 0:
+            return self.env.reset(**kwargs)
+        with _stdout_to_devnull():
+            obs, info = self.env.reset(**kwargs)
+        if hasattr(u, "stadium_scene") and hasattr(u.robot, "calc_state") and \
+                not hasattr(u, "floor"):  # a package walker (our Atlas keeps the floor apart)
+            obs = u.robot.calc_state().astype(np.float32)
+            u.potential = u.robot.calc_potential()
+        return obs, info
 
 
 def wrap(env: gym.Env) -> gym.Env:
     """What every env of the family gets."""
-    return QuietConnect(env)
+    return FirstReset(env)
 
 
-__all__ = ["ATLAS_ID", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS", "QuietConnect",
+__all__ = ["ATLAS_ID", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS", "FirstReset",
            "assets_root", "fetch_roboschool", "is_bullet_id", "register", "wrap"]

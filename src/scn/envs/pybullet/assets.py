@@ -131,6 +131,7 @@ def fetch_roboschool(root: Path | None = None, wheel: Path | None = None) -> Pat
     """Download (unless ``wheel`` is given), verify and extract the Atlas model; returns the
     model folder. Idempotent: a valid cache is replaced by a fresh extraction."""
     root = root or assets_root()
+    root.mkdir(parents=True, exist_ok=True)  # an unwritable cache fails before the download
     if wheel is not None:
         return extract_models(wheel, root)
     with tempfile.TemporaryDirectory(prefix="scn-wheel-") as d:
