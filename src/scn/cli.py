@@ -580,7 +580,8 @@ class ExperimentRunOptions:
     seeds: tuple[str, ...] | None = None
     """Seeds, e.g. --seeds 1,2,3 (default 1..5)."""
     envs: tuple[str, ...] | None = None
-    """Env ids, e.g. --envs HalfCheetah-v5,Hopper-v5 (default: the set's)."""
+    """Env ids, e.g. --envs HalfCheetah-v5,Hopper-v5, or groups: mujoco, roboschool, paper (both)
+    (default: the set's)."""
     algos: tuple[str, ...] | None = None
     """Trainers to keep, e.g. --algos ppo (default: the set's)."""
     sizes: tuple[str, ...] | None = None

@@ -383,3 +383,19 @@ def test_run_directory_being_created_is_not_read(tmp_path):
     (hidden / "config.json").write_text("{}")
     inv = load_inventory(root)
     assert [r.policy for r in inv.runs] == ["scn-16"] and not inv.skipped
+
+
+def test_task_names_are_the_papers():
+    from scn.envs.pybullet import PAPER_NAMES
+    from scn.experiments.report.labels import task_name
+
+    assert task_name("HopperBulletEnv-v0") == "Roboschool Hopper"
+    assert task_name("scn/AtlasForwardWalkBulletEnv-v0") == "Roboschool AtlasForwardWalk"
+    assert task_name("Walker2d-v5") == "Walker2d" and task_name("EnvA-v0") == "EnvA-v0"
+    assert {k: task_name(k) for k in PAPER_NAMES} == PAPER_NAMES
+
+
+def test_scn_vs_mlp_section_names_tasks(report):
+    _, out, _, _ = report
+    section = (out / "report.md").read_text().split("## 2. SCN vs MLP")[1].split("## 3.")[0]
+    assert "| task | env | algo |" in section and "| EnvA-v0 | EnvA-v0 | ppo |" in section

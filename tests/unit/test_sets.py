@@ -30,16 +30,28 @@ def dims(sweep):
 # -- grids -------------------------------------------------------------------------------------
 def test_scn_vs_mlp_defaults_are_the_papers():
     sw = sets.scn_vs_mlp()
-    assert len(sw.cells) == 2 * 6 * 2 * 5 and sw.evaluations == ()
+    assert len(sw.cells) == 2 * 12 * 2 * 5 and sw.evaluations == ()
     d = dims(sw)
     assert d["algo"] == ["es", "ppo"] and d["policy"] == ["mlp-64", "scn-16"]
     assert d["seed"] == [1, 2, 3, 4, 5] and d["total_timesteps"] == [2_000_000]
+    # Table 1's 12 rows: six MuJoCo, six Roboschool tasks
     assert set(d["env_id"]) == {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
-                                "Humanoid-v5", "Swimmer-v5"}
+                                "Humanoid-v5", "Swimmer-v5", "HalfCheetahBulletEnv-v0",
+                                "HopperBulletEnv-v0", "Walker2DBulletEnv-v0", "AntBulletEnv-v0",
+                                "HumanoidBulletEnv-v0", "scn/AtlasForwardWalkBulletEnv-v0"}
     # seed-major: every cell of seed 1 comes before any of seed 2
-    assert [c.seed for c in sw.cells[:24]] == [1] * 24
+    assert [c.seed for c in sw.cells[:48]] == [1] * 48
     assert all(isinstance(c.config, PPOConfig if c.algo == "ppo" else ESConfig)
                for c in sw.cells)
+
+
+def test_env_groups_expand():
+    s = sets.get_set("scn-vs-mlp")
+    robo = s.sweep(envs=("roboschool",), seeds=(1,), algos=("ppo",))
+    assert [c.env_id for c in robo.cells][::2] == list(sets.ROBOSCHOOL_ENVS)
+    mixed = s.sweep(envs=("mujoco", "Hopper-v5", "roboschool"), seeds=(1,), algos=("ppo",))
+    assert len(mixed.cells) == 2 * 12  # each id once
+    assert sets.expand_envs(("paper",)) == sets.PAPER_ENVS
 
 
 def test_scn_vs_mlp_sizes_and_algos():
@@ -262,7 +274,7 @@ def test_experiment_list(capsys):
     main(["experiment", "list"])
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 7 and lines[0].startswith("scn-vs-mlp")
-    assert "120 runs (2 algos x 6 envs x 2 policies x 5 seeds)" in lines[0]
+    assert "240 runs (2 algos x 12 envs x 2 policies x 5 seeds)" in lines[0]
     assert "presets: quick" in lines[0] and "Table 3" in lines[-1]
 
 

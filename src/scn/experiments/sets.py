@@ -33,6 +33,16 @@ PAPER_SEEDS: tuple[int, ...] = (1, 2, 3, 4, 5)
 # Table 1's six MuJoCo tasks, as Gymnasium v5 ids
 MUJOCO_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                 "Humanoid-v5", "Swimmer-v5")
+# Table 1's six Roboschool v1 tasks, on PyBullet (scn.envs.pybullet; the Atlas model comes from
+# scn assets fetch roboschool)
+ROBOSCHOOL_ENVS: tuple[str, ...] = ("HalfCheetahBulletEnv-v0", "HopperBulletEnv-v0",
+                                    "Walker2DBulletEnv-v0", "AntBulletEnv-v0",
+                                    "HumanoidBulletEnv-v0", "scn/AtlasForwardWalkBulletEnv-v0")
+# Table 1's 12 rows
+PAPER_ENVS: tuple[str, ...] = MUJOCO_ENVS + ROBOSCHOOL_ENVS
+ENV_GROUPS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {"mujoco": MUJOCO_ENVS, "roboschool": ROBOSCHOOL_ENVS, "paper": PAPER_ENVS})
+"""Names ``--envs`` accepts for groups of env ids (``--envs roboschool``)."""
 # the legged ones, for the Locomotor Net case study (Figure 10)
 LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                     "Humanoid-v5")
@@ -130,16 +140,17 @@ def _unique(items: Sequence[str]) -> tuple[str, ...]:
 
 # -- the sets ----------------------------------------------------------------------------------
 def scn_vs_mlp(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
-               envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo", "es"),
+               envs: Sequence[str] = PAPER_ENVS, algos: Sequence[str] = ("ppo", "es"),
                sizes: Sequence[int] = (), overrides: Overrides = None,
                checkpoint_every: int = 10) -> Sweep:
-    """SCN-16 vs MLP-64 with ES and PPO on MuJoCo (paper sets 1 and 5).
+    """SCN-16 vs MLP-64 with ES and PPO on MuJoCo and Roboschool (paper sets 1 and 5).
 
     Reproduces Figures 4 (ES) and 5 (PPO), the learning curves of SCN-16 and MLP-64, and the
     average-episodic-reward improvements of Section 5.1. ``sizes`` (the paper's 64, 32, 16, 8, 4)
     adds ``scn-N`` and ``mlp-N`` for each size, for Table 1: the best SCN against the best MLP
     per env (the paper's size sweep is PPO's, two hidden layers; under ES a bare ``scn-N`` has
-    the paper's one hidden layer).
+    the paper's one hidden layer). The default envs are Table 1's 12 (``PAPER_ENVS``);
+    ``envs=("mujoco",)`` or ``("roboschool",)`` picks one half (``ENV_GROUPS``).
 
     Preset ``quick`` (the README's main job; its wall time is in the README): PPO only, SCN-16
     vs MLP-64 on HalfCheetah-v5 and Hopper-v5, seeds 1 and 2, 250k steps per run: 8 runs, 2M
@@ -183,7 +194,7 @@ def robustness(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
 
 
 def ablation(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
-             envs: Sequence[str] = MUJOCO_ENVS, algos: Sequence[str] = ("ppo",),
+             envs: Sequence[str] = PAPER_ENVS, algos: Sequence[str] = ("ppo",),
              overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs its parts trained alone: Linear and the ablation MLP (paper set 3, Figure 7).
 
@@ -271,6 +282,12 @@ def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
     return Sweep("atari", cells, (), "SCN-8 vs MLP-512 on Atari with PPO (paper set 7)")
 
 
+def expand_envs(envs: Sequence[str]) -> tuple[str, ...]:
+    """Env ids with the group names of ``ENV_GROUPS`` (``roboschool``, ...) replaced by their ids,
+    each id once, in order."""
+    return _unique([e for name in envs for e in ENV_GROUPS.get(name, (name,))])
+
+
 # -- the registry ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ExperimentSet:
@@ -301,20 +318,26 @@ class ExperimentSet:
                                f"presets: {known}")
             kwargs.update(self.presets[preset])
         kwargs.update({k: v for k, v in options.items() if v is not None})
+        if "envs" in kwargs:
+            kwargs["envs"] = expand_envs(kwargs["envs"])
         return self.build(**kwargs)
 
 
+_PAPER_NEEDS = ("the mujoco and roboschool extras (pip install 'scn[mujoco,roboschool]') and the "
+                "Atlas model (scn assets fetch roboschool); --envs mujoco runs the MuJoCo half")
 QUICK = MappingProxyType({"algos": ("ppo",), "envs": ("HalfCheetah-v5", "Hopper-v5"),
                           "seeds": (1, 2), "budget": 250_000})
 
 EXPERIMENTS: Mapping[str, ExperimentSet] = MappingProxyType({s.name: s for s in (
     ExperimentSet("scn-vs-mlp", scn_vs_mlp,
-                  "sets 1+5: SCN-16 vs MLP-64, ES and PPO, MuJoCo (Figs. 4-5; --sizes: Table 1)",
+                  "sets 1+5: SCN-16 vs MLP-64, ES and PPO, MuJoCo and Roboschool (Figs. 4-5; "
+                  "--sizes: Table 1)", needs=_PAPER_NEEDS,
                   presets=MappingProxyType({"quick": QUICK})),
     ExperimentSet("robustness", robustness,
                   "set 2: action/observation noise at test time, SCN-16 vs MLP-64 (Fig. 6)"),
     ExperimentSet("ablation", ablation,
-                  "set 3: SCN-16 vs Linear vs MLP-16 trained alone, PPO (Fig. 7)"),
+                  "set 3: SCN-16 vs Linear vs MLP-16 trained alone, PPO (Fig. 7)",
+                  needs=_PAPER_NEEDS),
     ExperimentSet("learned-structure", learned_structure,
                   "set 4: SCN-L, SCN-N and pseudo-SCN vs separately trained policies (Sec. 5.4)"),
     ExperimentSet("locomotor", locomotor,

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from scn.experiments.report.labels import policy_order
+from scn.experiments.report.labels import policy_order, task_name
 from scn.experiments.report.rows import AblationRow, CurveRow, RobustnessRow
 
 Colours = dict[str, Any]
@@ -65,7 +65,7 @@ def plot_curves(rows: list[CurveRow], colours: Colours, path: Path, *, algo: str
             _band(ax, [r.timesteps for r in pts], [r.mean_return for r in pts],
                   [r.std_return for r in pts], colours[policy],
                   f"{policy} (n={max(r.seeds for r in pts)})")
-        ax.set_title(env_id, fontsize=10)
+        ax.set_title(task_name(env_id), fontsize=10)
         ax.set_xlabel("env steps")
         ax.xaxis.set_major_formatter(EngFormatter(sep=""))
         ax.set_ylabel("episodic return")

@@ -30,3 +30,21 @@ def span(values: Sequence[int]) -> str:
     if not v:
         return ""
     return str(v[0]) if len(v) == 1 else f"{v[0]}-{v[-1]}"
+
+
+# the paper's Roboschool task names (scn.envs.pybullet.PAPER_NAMES, repeated so that a report
+# imports no env code); our MuJoCo ids drop only the version (Hopper-v5 -> Hopper)
+_ROBOSCHOOL_TASKS = {"HopperBulletEnv-v0": "Hopper", "Walker2DBulletEnv-v0": "Walker2d",
+                     "HalfCheetahBulletEnv-v0": "HalfCheetah", "AntBulletEnv-v0": "Ant",
+                     "HumanoidBulletEnv-v0": "Humanoid",
+                     "scn/AtlasForwardWalkBulletEnv-v0": "AtlasForwardWalk"}
+_MUJOCO_V5 = re.compile(r"^(HalfCheetah|Hopper|Humanoid|Walker2d|Swimmer|Ant)-v5$")
+
+
+def task_name(env_id: str) -> str:
+    """The paper's name of a task (Table 1's rows: ``Hopper``, ``Roboschool Hopper``); other ids
+    as they are."""
+    if env_id in _ROBOSCHOOL_TASKS:
+        return f"Roboschool {_ROBOSCHOOL_TASKS[env_id]}"
+    m = _MUJOCO_V5.match(env_id)
+    return m.group(1) if m else env_id

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import span
+from scn.experiments.report.labels import span, task_name
 from scn.experiments.report.load import Inventory
 from scn.experiments.report.rows import (
     AblationRow,
@@ -95,7 +95,8 @@ def _vs_cells(r: ScnVsMlpRow) -> tuple:
     fs, fm = _bold_pair(r.final_scn, r.final_mlp)
     a_s, a_m = _bold_pair(r.average_scn, r.average_mlp)
     mark = "" if r.complete else " *"
-    return (r.env_id, r.algo, r.comparison, f"{r.scn_policy} vs {r.mlp_policy}{mark}", fs, fm,
+    return (task_name(r.env_id), r.env_id, r.algo, r.comparison,
+            f"{r.scn_policy} vs {r.mlp_policy}{mark}", fs, fm,
             _num(r.final_improvement_percent), a_s, a_m, _num(r.average_improvement_percent))
 
 
@@ -120,7 +121,7 @@ def section_scn_vs_mlp(rows: list[ScnVsMlpRow]) -> str:
     text = ("## 2. SCN vs MLP\n\nPer env and algo, the best scn-* and the best mlp-* (by mean "
             "final reward over the sizes run) and, where both were run, the paper's same-size "
             "pair. % improvement = 100 (SCN - MLP) / |MLP|. Table: `scn_vs_mlp.csv`.\n\n")
-    text += _md_table(["env", "algo", "comparison", "SCN vs MLP", "final SCN", "final MLP",
+    text += _md_table(["task", "env", "algo", "comparison", "SCN vs MLP", "final SCN", "final MLP",
                        "final %", "average SCN", "average MLP", "average %"],
                       [_vs_cells(r) for r in rows])
     return text + "\n\n" + "\n".join(_improvement_summary(rows))
