@@ -257,6 +257,12 @@ REFUSED: list[tuple[list[str], str]] = [
     ([*RENDER, "--seed", "-2"], "--seed must be non-negative"),
     ([*RENDER, "--env", "Nope-v0"], "draws the driving envs"),
     ([*RENDER, "--out", "{file}/episode.gif"], "a file is in the way"),
+    # -- the Roboschool family (the Atlas model's cache: test_atlas_assets_missing_or_corrupt)
+    (train("--env", "HoperBulletEnv-v0"), "did you mean HopperBulletEnv-v0"),
+    (train("--env", "scn/AtlasForwardWalkBulletEnv-v1"), "did you mean scn/AtlasForwardWalk"),
+    (train_es("--env", "Walker2dBulletEnv-v0"), "did you mean Walker2DBulletEnv-v0"),
+    (["bench", "env", "--env", "HoperBulletEnv-v0"], "did you mean HopperBulletEnv-v0"),
+    ([*EXPERIMENT[:3], "--envs", "roboschol", *EXPERIMENT[5:]], "unknown env id 'roboschol'"),
 ]
 
 PARSE_ERRORS: list[tuple[list[str], str]] = [
@@ -291,6 +297,10 @@ PARSE_ERRORS: list[tuple[list[str], str]] = [
     (["bench", "env", "--env", "Pendulum-v1", "--backend", "foo"], "Invalid choice"),
     (["bench", "policy", "--algo", "acktr"], "Invalid choice"),
     (["render", "--seed", "x"], "x"),
+    (["assets"], "Required"),
+    (["assets", "fetch"], "Required"),
+    (["assets", "fetch", "atlas"], "Invalid choice"),
+    (["assets", "get", "roboschool"], "Invalid choice"),
 ]
 
 # damaged copies of the finished run: name -> (file, new content); None removes the file
@@ -548,3 +558,62 @@ def test_closed_stdout_ends_quietly(tmp_path):
         assert err == "", err
         assert proc.returncode in (0, 141), proc.returncode
     assert list(tmp_path.iterdir()) == []
+
+
+ATLAS = "scn/AtlasForwardWalkBulletEnv-v0"
+
+
+@pytest.fixture(scope="module")
+def asset_caches(tmp_path_factory):
+    """Asset caches outside the tests' tmp dirs: an empty one, and ones whose Atlas URDF is
+    missing, empty or garbled."""
+    from scn.envs.pybullet.assets import ATLAS_URDF, model_dir
+
+    root = tmp_path_factory.mktemp("asset-caches")
+    caches = {"empty": root / "empty"}
+    caches["empty"].mkdir()
+    for name, content in (("no_urdf", None), ("empty_urdf", b""),
+                          ("garbled_urdf", b"\x89PNG\r\n\x1a\n\x00\x00")):
+        caches[name] = root / name
+        urdf = model_dir(caches[name]) / ATLAS_URDF
+        urdf.parent.mkdir(parents=True)
+        if content is not None:
+            urdf.write_bytes(content)
+    return caches
+
+
+@pytest.mark.parametrize("cache", ["empty", "no_urdf", "empty_urdf", "garbled_urdf"])
+@pytest.mark.parametrize("argv", [
+    train("--env", ATLAS),
+    train_es("--env", ATLAS),
+    ["bench", "env", "--env", ATLAS, "--steps", "5"],
+    [*EXPERIMENT[:3], "--envs", "roboschool", *EXPERIMENT[5:]],
+    [*SWEEP[:1], "--envs", "HopperBulletEnv-v0", ATLAS, *SWEEP[3:]],
+], ids=lambda a: " ".join(a[:2]) if isinstance(a, list) else a)
+def test_atlas_assets_missing_or_corrupt(argv, cache, asset_caches, guarded, monkeypatch,
+                                         capsys):
+    """The Atlas env without its model, or with a broken cache: one line naming the command that
+    fetches it, before anything is written."""
+    monkeypatch.setenv("SCN_ASSETS_DIR", str(asset_caches[cache]))
+    code, out, err = _run_scn(argv, capsys)
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("scn: error: "), err
+    assert "scn assets fetch roboschool" in lines[0], err
+    assert ("corrupt" in lines[0]) == (cache in ("empty_urdf", "garbled_urdf")), err
+    assert "Traceback" not in out + err
+
+
+def test_assets_fetch_into_an_unusable_cache(guarded, monkeypatch, capsys):
+    """A cache path below a file: one line naming it, and no download is attempted."""
+    import scn.envs.pybullet.assets as assets
+
+    def no_download(dest):
+        raise AssertionError("downloaded before checking the cache folder")
+
+    monkeypatch.setattr(assets, "download_wheel", no_download)
+    monkeypatch.setenv("SCN_ASSETS_DIR", f"{guarded['file']}/cache")
+    code, _, err = _run_scn(["assets", "fetch", "roboschool"], capsys)
+    assert code == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("scn: error: ") and "a-file" in lines[0], err

@@ -1,0 +1,171 @@
+"""The Roboschool family on PyBullet: bare env step rates, env creation cost, and our PPO and ES
+steps/s on HopperBulletEnv-v0 and scn/AtlasForwardWalkBulletEnv-v0 as a fraction of them.
+
+Run: .venv/bin/python benchmarks/bullet_speed.py [--ppo-iterations 6] [--es-steps 30000]
+(the Atlas env needs ``scn assets fetch roboschool`` first). Everything runs in this one process,
+one after the other. Each rate is given twice: per wall-clock second, and per CPU second of this
+process (``time.process_time``, all its threads), which a machine shared with other work
+disturbs far less; the ratios are of like with like:
+
+* bare: ``make_env(id).step`` with uniform random actions, resets included (the ceiling);
+* creation: ``make_env(id)`` plus the first ``reset`` (the physics client's connection and the
+  robot's loading), median of 5; what an ES worker pays per env it builds;
+* PPO: MLP-64 with Baselines ppo2's defaults (1 env, 2048-step iterations), steady state (the
+  iterations after the first, which compiles), against the bare rate;
+* ES: SCN-16 with the paper's settings (population 60), serial evaluator, steady state
+  (generations after the first), against the bare rate and against the bare simulator replaying
+  the ES members' own episodes of the last generation (same reset seeds, same actions: the
+  simulator's rate on the states ES visits, as in benchmarks/es_speed.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+
+import numpy as np
+
+from es_speed import TimedEnv
+from scn.envs import make_env
+from scn.envs.pybullet import ATLAS_ID, ROBOSCHOOL_IDS
+from scn.trainers import RunSpec, train
+from scn.trainers.es import ESConfig
+from scn.trainers.ppo import PPOConfig
+
+TRAINED = ("HopperBulletEnv-v0", ATLAS_ID)
+
+
+class Clock:
+    """Wall-clock and CPU seconds since it was started."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def rates(self, steps: int) -> tuple[float, float]:
+        """(steps per wall second, steps per CPU second) since the start."""
+        return (steps / (time.perf_counter() - self.wall),
+                steps / (time.process_time() - self.cpu))
+
+
+def bare(env_id: str, seconds: float = 3.0) -> tuple[float, float]:
+    """(wall, CPU) steps/s of random actions with resets, over about ``seconds`` of CPU."""
+    env = make_env(env_id)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (100_000, *env.action_space.shape)).astype(np.float32)
+    steps, clock = 0, Clock()
+    while time.process_time() - clock.cpu < seconds:
+        for a in actions[steps % 99_000:steps % 99_000 + 500]:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        steps += 500
+    rates = clock.rates(steps)
+    env.close()
+    return rates
+
+
+def creation_ms(env_id: str, repeats: int = 5) -> tuple[float, float]:
+    """Median milliseconds of ``make_env`` alone and of ``make_env`` + the first ``reset``."""
+    made, ready = [], []
+    for i in range(repeats):
+        start = time.perf_counter()
+        env = make_env(env_id)
+        made.append(time.perf_counter() - start)
+        env.reset(seed=i)
+        ready.append(time.perf_counter() - start)
+        env.close()
+    return 1e3 * statistics.median(made), 1e3 * statistics.median(ready)
+
+
+def steady_train(run: RunSpec, cfg) -> tuple[float, float]:
+    """(wall, CPU) steps/s of a training run from its first progress report on (the first
+    iteration or generation, which compiles, is left out)."""
+    marks: list[tuple[int, Clock]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        train(run, cfg, os.path.join(tmp, "run"),
+              progress=lambda info: marks.append((info.timesteps, Clock())))
+    (first, clock), (last, _) = marks[0], marks[-1]
+    # the last report's clock was started at that report: the rates up to it
+    wall = marks[-1][1].wall - clock.wall
+    cpu = marks[-1][1].cpu - clock.cpu
+    return (last - first) / wall, (last - first) / cpu
+
+
+def ppo_rate(env_id: str, iterations: int) -> tuple[float, float]:
+    return steady_train(RunSpec(env_id, "mlp-64", 1, 2048 * iterations, checkpoint_every=1000),
+                        PPOConfig())
+
+
+def es_rate(env_id: str, steps: int) -> tuple[tuple[float, float], list[tuple[int, list]]]:
+    """Steady-state ES (wall, CPU) steps/s and the last generation's 60 member episodes."""
+    from scn.trainers import evaluators
+
+    original = evaluators.make_env
+    TimedEnv.episodes = []
+    evaluators.make_env = lambda env_id: TimedEnv(original(env_id))
+    try:
+        rates = steady_train(RunSpec(env_id, "scn-16", 1, steps, checkpoint_every=1000),
+                             ESConfig())
+        return rates, TimedEnv.episodes[-60:]
+    finally:
+        evaluators.make_env = original
+
+
+def replayed(env_id: str, episodes: list[tuple[int, list]]) -> tuple[float, float]:
+    """(wall, CPU) steps/s of the bare env replaying recorded episodes (resets included)."""
+    env = make_env(env_id)
+    env.reset(seed=0)  # the connection and the robot's loading are not part of an episode
+    steps, clock = 0, Clock()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            env.step(a)
+        steps += len(actions)
+    rates = clock.rates(steps)
+    env.close()
+    return rates
+
+
+def ratio(a: tuple[float, float], b: tuple[float, float]) -> str:
+    return f"{a[0] / b[0]:.0%} wall, {a[1] / b[1]:.0%} CPU"
+
+
+def fmt(r: tuple[float, float]) -> str:
+    return f"{r[0]:6.0f} / {r[1]:6.0f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--ppo-iterations", type=int, default=6)
+    parser.add_argument("--es-steps", type=int, default=30_000)
+    args = parser.parse_args()
+    with open("/proc/cpuinfo") as f:
+        cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
+    print(f"machine: {cpu}, {len(os.sched_getaffinity(0))} core(s) available, load average "
+          f"{os.getloadavg()[0]:.1f} at the start; rates are steps/s per wall / per CPU second")
+    print(f"{'env':34s} {'bare wall / CPU':>15s} {'make_env ms':>12s} {'+ 1st reset ms':>15s}")
+    for env_id in ROBOSCHOOL_IDS:
+        rate = bare(env_id)
+        made, ready = creation_ms(env_id)
+        print(f"{env_id:34s} {fmt(rate):>15s} {made:12.1f} {ready:15.1f}")
+    for env_id in TRAINED:
+        sim = bare(env_id)  # again, next to the trainer's run
+        ppo = ppo_rate(env_id, args.ppo_iterations)
+        print(f"{env_id}: PPO mlp-64 steady state {fmt(ppo)} = {ratio(ppo, sim)} of the bare "
+              f"rate ({fmt(sim)}, measured just before)")
+        sim = bare(env_id)
+        es, episodes = es_rate(env_id, args.es_steps)
+        rep = replayed(env_id, episodes)
+        mean_len = np.mean([len(a) for _, a in episodes])
+        print(f"{env_id}: ES scn-16 serial steady state {fmt(es)} = {ratio(es, sim)} of the bare "
+              f"rate ({fmt(sim)}); {ratio(es, rep)} of the bare env replaying the last "
+              f"generation's {len(episodes)} episodes ({fmt(rep)}, mean length {mean_len:.0f})")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+
+
+if __name__ == "__main__":
+    main()
