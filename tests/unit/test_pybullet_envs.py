@@ -263,3 +263,13 @@ def test_fetch_extracts_only_the_model_and_replaces_a_broken_cache(roboschool_as
         (model / assets_mod.ATLAS_URDF).read_bytes()
     assert not (new / "stray").exists()
     assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [model.name]  # no temp dirs
+
+
+def test_atlas_visual_meshes_do_not_change_the_dynamics(roboschool_assets):
+    # without a render mode the URDF's visual meshes are not loaded (a faster creation)
+    plain, drawn = make_env(ATLAS_ID), make_env(ATLAS_ID, render_mode="rgb_array")
+    for x, y in zip(_trajectory(plain, 7, 120), _trajectory(drawn, 7, 120), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not plain.unwrapped.robot.visuals and drawn.unwrapped.robot.visuals
+    plain.close()
+    drawn.close()

@@ -44,9 +44,10 @@ class AtlasRobot(WalkerBase):
     foot_list: ClassVar = ["r_foot", "l_foot"]
     knees: ClassVar = ("l_leg_kny", "r_leg_kny")
 
-    def __init__(self, urdf_path: str):
+    def __init__(self, urdf_path: str, visuals: bool = False):
         WalkerBase.__init__(self, "", "pelvis", action_dim=30, obs_dim=70, power=0.30)
         self.urdf_path = urdf_path
+        self.visuals = visuals
         self.loaded = False
 
     def reset(self, bullet_client) -> np.ndarray:
@@ -55,6 +56,10 @@ class AtlasRobot(WalkerBase):
         if not self.loaded:
             flags = (pybullet.URDF_USE_SELF_COLLISION
                      | pybullet.URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS)
+            if not self.visuals:
+                # the meshes are only drawn (collision shapes are primitives): parsing them is
+                # ~85% of an env's creation, which ES workers pay for every env they build
+                flags |= pybullet.URDF_IGNORE_VISUAL_SHAPES
             body = self._p.loadURDF(self.urdf_path, flags=flags)
             self.objects = [body]
             self.parts, self.jdict, self.ordered_joints, self.robot_body = \
@@ -98,7 +103,7 @@ class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
 
     def __init__(self, render_mode: str | None = None):
         # checked here so that a missing or corrupt cache is a one-line error at creation
-        robot = AtlasRobot(str(atlas_urdf()))
+        robot = AtlasRobot(str(atlas_urdf()), visuals=render_mode is not None)
         MJCFBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
         self.stateId = -1
         self.rewards = [0.0] * 5
