@@ -11,11 +11,16 @@ disturbs far less; the ratios are of like with like:
 * creation: ``make_env(id)`` plus the first ``reset`` (the physics client's connection and the
   robot's loading), median of 5; what an ES worker pays per env it builds;
 * PPO: MLP-64 with Baselines ppo2's defaults (1 env, 2048-step iterations), steady state (the
-  iterations after the first, which compiles), against the bare rate;
+  iterations after the first, which compiles), against the bare rate and against the bare env
+  replaying the episodes of PPO's last iteration (same reset seeds, same actions: a PyBullet
+  step's cost depends on the state, contacts above all, and a policy's states are not random
+  actions' states);
 * ES: SCN-16 with the paper's settings (population 60), serial evaluator, steady state
   (generations after the first), against the bare rate and against the bare simulator replaying
   the ES members' own episodes of the last generation (same reset seeds, same actions: the
-  simulator's rate on the states ES visits, as in benchmarks/es_speed.py).
+  simulator's rate on the states ES visits, as in benchmarks/es_speed.py), and replaying them
+  on 60 envs stepped in turn, as ES's batched member runner steps them (60 physics clients whose
+  states take turns in the caches).
 """
 
 from __future__ import annotations
@@ -95,9 +100,25 @@ def steady_train(run: RunSpec, cfg) -> tuple[float, float]:
     return (last - first) / wall, (last - first) / cpu
 
 
-def ppo_rate(env_id: str, iterations: int) -> tuple[float, float]:
-    return steady_train(RunSpec(env_id, "mlp-64", 1, 2048 * iterations, checkpoint_every=1000),
-                        PPOConfig())
+def ppo_rate(env_id: str, iterations: int) -> tuple[tuple[float, float], list[tuple[int, list]]]:
+    """Steady-state PPO (wall, CPU) steps/s and the episodes of its last iteration."""
+    from scn.envs import vector
+
+    original = vector.make_env
+    TimedEnv.episodes = []
+    vector.make_env = lambda env_id: TimedEnv(original(env_id))
+    try:
+        rates = steady_train(RunSpec(env_id, "mlp-64", 1, 2048 * iterations,
+                                     checkpoint_every=1000), PPOConfig())
+    finally:
+        vector.make_env = original
+    last, steps = [], 0
+    for seed, actions in reversed(TimedEnv.episodes):  # the last 2048 steps' episodes
+        if steps >= 2048:
+            break
+        last.insert(0, (seed, actions))
+        steps += len(actions)
+    return rates, last
 
 
 def es_rate(env_id: str, steps: int) -> tuple[tuple[float, float], list[tuple[int, list]]]:
@@ -130,6 +151,26 @@ def replayed(env_id: str, episodes: list[tuple[int, list]]) -> tuple[float, floa
     return rates
 
 
+def replayed_interleaved(env_id: str, episodes: list[tuple[int, list]]) -> tuple[float, float]:
+    """(wall, CPU) steps/s replaying the same episodes with one env each, stepped in turn (env 1,
+    env 2, ..., env 1, ...), as ES's batched member runner steps its envs."""
+    envs = [make_env(env_id) for _ in episodes]
+    for env in envs:
+        env.reset(seed=0)
+    steps, clock = 0, Clock()
+    for env, (seed, _) in zip(envs, episodes, strict=True):
+        env.reset(seed=seed)
+    for t in range(max(len(a) for _, a in episodes)):
+        for env, (_, actions) in zip(envs, episodes, strict=True):
+            if t < len(actions):
+                env.step(actions[t])
+                steps += 1
+    rates = clock.rates(steps)
+    for env in envs:
+        env.close()
+    return rates
+
+
 def ratio(a: tuple[float, float], b: tuple[float, float]) -> str:
     return f"{a[0] / b[0]:.0%} wall, {a[1] / b[1]:.0%} CPU"
 
@@ -154,16 +195,22 @@ def main() -> None:
         print(f"{env_id:34s} {fmt(rate):>15s} {made:12.1f} {ready:15.1f}")
     for env_id in TRAINED:
         sim = bare(env_id)  # again, next to the trainer's run
-        ppo = ppo_rate(env_id, args.ppo_iterations)
+        ppo, episodes = ppo_rate(env_id, args.ppo_iterations)
+        rep = replayed(env_id, episodes)
         print(f"{env_id}: PPO mlp-64 steady state {fmt(ppo)} = {ratio(ppo, sim)} of the bare "
-              f"rate ({fmt(sim)}, measured just before)")
+              f"rate ({fmt(sim)}, measured just before); {ratio(ppo, rep)} of the bare env "
+              f"replaying its last iteration's {len(episodes)} episodes ({fmt(rep)})")
         sim = bare(env_id)
         es, episodes = es_rate(env_id, args.es_steps)
         rep = replayed(env_id, episodes)
         mean_len = np.mean([len(a) for _, a in episodes])
         print(f"{env_id}: ES scn-16 serial steady state {fmt(es)} = {ratio(es, sim)} of the bare "
               f"rate ({fmt(sim)}); {ratio(es, rep)} of the bare env replaying the last "
-              f"generation's {len(episodes)} episodes ({fmt(rep)}, mean length {mean_len:.0f})")
+              f"generation's {len(episodes)} episodes one after the other ({fmt(rep)}, mean "
+              f"length {mean_len:.0f})")
+        inter = replayed_interleaved(env_id, episodes)
+        print(f"{env_id}:   the same episodes on {len(episodes)} envs stepped in turn, as ES does: "
+              f"{fmt(inter)}; ES = {ratio(es, inter)} of it")
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
