@@ -62,3 +62,15 @@ def test_killed_run_resumes_exactly(roboschool_assets, tmp_path, scn_cli, sigkil
     assert r.returncode == 0, r.stderr
     assert (cut / "episodes.csv").read_bytes() == (whole / "episodes.csv").read_bytes()
     assert (cut / "policy.scn").read_bytes() == (whole / "policy.scn").read_bytes()
+
+
+def test_sweep_inline(roboschool_assets, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SCN_COMPILATION_CACHE", "0")
+    out = tmp_path / "sweep"
+    _scn(["sweep", "--envs", "HopperBulletEnv-v0", ATLAS_ID, "--policies", "scn-4", "--seeds",
+          "1", "--budget", "256", "--executor", "inline", *PPO_TINY[:4],
+          "--out", str(out)], capsys)
+    for env_dir in ("HopperBulletEnv-v0", "scn_AtlasForwardWalkBulletEnv-v0"):
+        summary = json.loads((out / env_dir / "ppo" / "scn-4" / "seed-1" / "summary.json")
+                             .read_text())
+        assert summary["timesteps"] == 256
