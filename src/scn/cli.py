@@ -599,7 +599,8 @@ class ExperimentRunOptions:
     seeds: tuple[str, ...] | None = None
     """Seeds, e.g. --seeds 1,2,3 (default 1..5)."""
     envs: tuple[str, ...] | None = None
-    """Env ids, e.g. --envs HalfCheetah-v5,Hopper-v5 (default: the set's)."""
+    """Env ids, e.g. --envs HalfCheetah-v5,Hopper-v5, or groups: mujoco, roboschool, paper (both)
+    (default: the set's)."""
     algos: tuple[str, ...] | None = None
     """Trainers to keep, e.g. --algos ppo (default: the set's)."""
     sizes: tuple[str, ...] | None = None
@@ -711,6 +712,7 @@ def commands() -> Any:
         | Annotated[ArchiveCmd, tyro.conf.subcommand("archive")]
         | Annotated[BenchCmd, tyro.conf.subcommand("bench")]
         | Annotated[RenderCmd, tyro.conf.subcommand("render")]
+        | Annotated[AssetsCmd, tyro.conf.subcommand("assets")]
     )
 
 
@@ -840,6 +842,29 @@ class BenchCmd:
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         self.cmd.run()
+
+
+@dataclass(frozen=True)
+class AssetsCmd:
+    """Files some envs need that no package installs: scn assets fetch roboschool downloads them
+    into the user cache ($SCN_ASSETS_DIR, else $XDG_CACHE_HOME/scn/assets, else
+    ~/.cache/scn/assets).
+
+    roboschool: the Atlas robot model of scn/AtlasForwardWalkBulletEnv-v0, from Roboschool's
+    1.0.34 wheel on PyPI (pip download, hash checked, nothing installed).
+    """
+
+    action: Annotated[tyro.conf.Positional[Literal["fetch"]], tyro.conf.arg(metavar="fetch")]
+    """fetch: download and unpack into the cache."""
+    name: Annotated[tyro.conf.Positional[Literal["roboschool"]], tyro.conf.arg(metavar="NAME")]
+    """The asset set: roboschool."""
+
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        from scn.envs.pybullet.assets import assets_root, fetch_roboschool
+
+        with os_errors_in(f"writing the asset cache {assets_root()}"):
+            path = fetch_roboschool()
+        print(f"{self.name}: the Atlas robot model is in {path}")
 
 
 @dataclass(frozen=True)

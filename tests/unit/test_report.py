@@ -430,3 +430,19 @@ def test_reference_archive_is_shown_apart_for_the_same_cells_only(tmp_path):
     assert float(row(read_csv(out / "training.csv"), policy="scn-16")["final_mean"]) == 1.0
     plain = write_report(runs, tmp_path / "plain", reps=50, reference=tmp_path / "none")
     assert "1b. Reference" not in plain.read_text()
+
+
+def test_task_names_are_the_papers():
+    from scn.envs.pybullet import PAPER_NAMES
+    from scn.experiments.report.labels import task_name
+
+    assert task_name("HopperBulletEnv-v0") == "Roboschool Hopper"
+    assert task_name("scn/AtlasForwardWalkBulletEnv-v0") == "Roboschool AtlasForwardWalk"
+    assert task_name("Walker2d-v5") == "Walker2d" and task_name("EnvA-v0") == "EnvA-v0"
+    assert {k: task_name(k) for k in PAPER_NAMES} == PAPER_NAMES
+
+
+def test_scn_vs_mlp_section_names_tasks(report):
+    _, out, _, _ = report
+    section = (out / "report.md").read_text().split("## 2. SCN vs MLP")[1].split("## 3.")[0]
+    assert "| task | env | algo |" in section and "| EnvA-v0 | EnvA-v0 | ppo |" in section
