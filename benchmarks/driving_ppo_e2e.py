@@ -30,7 +30,7 @@ from scn.experiments.sets import DRIVING_PPO
 from scn.trainers.ppo import PPOConfig
 
 SCN = [sys.executable, "-m", "scn.cli"]
-ENVS = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
+ENVS = ("scn/UnprotectedLeftTurn-v1", "scn/Merge-v1")
 REFERENCE = dataclasses.replace(DRIVING_PPO, num_envs=64, num_steps=128, num_minibatches=16,
                                 update_epochs=10, learning_rate=3e-4)
 

@@ -36,7 +36,7 @@ def median_ms(fn, calls: int = 10) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--env", default="scn/UnprotectedLeftTurn-v0")
+    parser.add_argument("--env", default="scn/UnprotectedLeftTurn-v1")
     parser.add_argument("--policy", default="scn-16")
     for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs"):
         parser.add_argument(f"--{name.replace('_', '-')}", type=int,

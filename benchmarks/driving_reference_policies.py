@@ -94,7 +94,7 @@ def policies_for(name: str, env) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--episodes", type=int, default=1024)
+    parser.add_argument("--episodes", type=int, default=1000)
     args = parser.parse_args()
     n, key = args.episodes, jax.random.key(22)
     for name in ("left_turn", "merge"):

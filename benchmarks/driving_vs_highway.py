@@ -18,7 +18,7 @@ import time
 
 from scn.bench import bench_env
 
-OURS = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
+OURS = ("scn/UnprotectedLeftTurn-v1", "scn/Merge-v1")
 HIGHWAY = ("intersection-v0", "merge-v0")
 
 

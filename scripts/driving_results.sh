@@ -28,8 +28,8 @@ with open("docs/experiments/driving/eval100.csv", "w", newline="") as fh:
     w.writerows(rows)
 PYEOF
 mkdir -p docs/driving
-$SCN render "$OUT/scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1" --seed 4 --out docs/driving/left-turn-es-scn16.gif
-$SCN render "$OUT/scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1" --seed 4 --out docs/driving/left-turn-es-scn16.png
-$SCN render "$OUT/scn_Merge-v0/ppo/mlp-64/seed-1" --seed 1 --out docs/driving/merge-ppo-mlp64.gif
-$SCN render "$OUT/scn_Merge-v0/ppo/mlp-64/seed-1" --seed 1 --out docs/driving/merge-ppo-mlp64.png
-$SCN render --env scn/UnprotectedLeftTurn-v0 --random --seed 4 --out docs/driving/left-turn-random.png
+$SCN render "$OUT/scn_UnprotectedLeftTurn-v1/es/scn-16/seed-1" --seed 4 --out docs/driving/left-turn-es-scn16.gif
+$SCN render "$OUT/scn_UnprotectedLeftTurn-v1/es/scn-16/seed-1" --seed 4 --out docs/driving/left-turn-es-scn16.png
+$SCN render "$OUT/scn_Merge-v1/ppo/mlp-64/seed-1" --seed 1 --out docs/driving/merge-ppo-mlp64.gif
+$SCN render "$OUT/scn_Merge-v1/ppo/mlp-64/seed-1" --seed 1 --out docs/driving/merge-ppo-mlp64.png
+$SCN render --env scn/UnprotectedLeftTurn-v1 --random --seed 4 --out docs/driving/left-turn-random.png

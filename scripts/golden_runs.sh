@@ -10,12 +10,12 @@ out=${1:?usage: scripts/golden_runs.sh OUT_DIR}
 scn=(.venv/bin/scn train --no-progress --checkpoint-every 1)
 "${scn[@]}" --algo ppo --env HalfCheetah-v5 --policy scn-16 --seed 1 --total-timesteps 6144 \
   --out "$out/ppo-halfcheetah" > /dev/null
-"${scn[@]}" --algo ppo --env scn/Merge-v0 --backend jax --policy scn-16 --seed 1 \
+"${scn[@]}" --algo ppo --env scn/Merge-v1 --backend jax --policy scn-16 --seed 1 \
   --total-timesteps 8192 --ppo.num-envs 32 --ppo.num-steps 64 --ppo.num-minibatches 4 \
   --out "$out/ppo-merge-jax" > /dev/null
 "${scn[@]}" --algo es --env Hopper-v5 --policy scn-16 --seed 1 --total-timesteps 3000 \
   --es.population 8 --es.evaluator serial --out "$out/es-hopper-serial" > /dev/null
-"${scn[@]}" --algo es --env scn/UnprotectedLeftTurn-v0 --policy mlp-64 --seed 1 \
+"${scn[@]}" --algo es --env scn/UnprotectedLeftTurn-v1 --policy mlp-64 --seed 1 \
   --total-timesteps 6000 --es.population 16 --backend jax --out "$out/es-leftturn-jax" \
   > /dev/null
 for run in ppo-halfcheetah ppo-merge-jax es-hopper-serial es-leftturn-jax; do

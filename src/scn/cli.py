@@ -163,7 +163,7 @@ class TrainOptions:
     """Continue the run in --out from its last checkpoint."""
     backend: Literal["gymnasium", "envpool", "jax"] = "gymnasium"
     """Env backend: gymnasium; envpool (faster C++ envs; resumed runs restart their episodes);
-    jax (JAX-native envs such as scn/Merge-v0, stepped inside XLA by every trainer)."""
+    jax (JAX-native envs such as scn/Merge-v1, stepped inside XLA by every trainer)."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
@@ -384,8 +384,9 @@ class progress_bar:  # noqa: N801 (used as a context manager)
 
 @dataclass(frozen=True)
 class EvalCmd:
-    """Run a trained policy deterministically (the Gaussian mean), optionally with test-time
-    Gaussian noise on actions or observations, or with one SCN stream alone (SCN-L / SCN-N).
+    """Run a trained policy deterministically (the Gaussian mean), or sampling its action
+    distribution (--stochastic), optionally with test-time Gaussian noise on actions or
+    observations, or with one SCN stream alone (SCN-L / SCN-N).
     """
 
     run_dir: tyro.conf.Positional[str]
@@ -400,6 +401,9 @@ class EvalCmd:
     """SCN stream(s) to run: full, linear (SCN-L) or nonlinear (SCN-N)."""
     seed: int = 0
     """Seed of the evaluation episodes and the noise."""
+    stochastic: bool = False
+    """Sample each action from the policy's distribution (PPO / ACKTR: the Gaussian with its
+    learned std, as in training) instead of taking its mean; ES policies are refused."""
     json: bool = False
     """Print JSON."""
 
@@ -418,17 +422,19 @@ class EvalCmd:
                                f"got {std}")
         policy, config = load_run(self.run_dir)
         res = evaluate(policy, config["env_id"], self.episodes, self.action_noise, self.obs_noise,
-                       self.module, self.seed)
+                       self.module, self.seed, stochastic=self.stochastic)
         out = {"run_dir": self.run_dir, "env_id": config["env_id"], "policy": config["policy"],
-               "module": self.module, "action_noise": self.action_noise,
+               "module": self.module, "stochastic": self.stochastic,
+               "action_noise": self.action_noise,
                "obs_noise": self.obs_noise, "episodes": self.episodes, "mean_return": res.mean,
                "std_return": res.std, "returns": res.returns}
         if self.json:
             print(json.dumps(out, indent=2))
         else:
+            mode = "sampled actions, " if self.stochastic else ""
             print(f"{config['env_id']} {config['policy']} ({self.module}): return "
                   f"{res.mean:.1f} +- {res.std:.1f} over {self.episodes} episodes "
-                  f"(action noise {self.action_noise}, obs noise {self.obs_noise})")
+                  f"({mode}action noise {self.action_noise}, obs noise {self.obs_noise})")
 
 
 # -- sweeps and experiment sets (scn.experiments.sweep / sets) ---------------------------------
@@ -709,7 +715,7 @@ class BenchEnvCmd:
     """
 
     env: str
-    """Env id, e.g. scn/Merge-v0 or HalfCheetah-v5."""
+    """Env id, e.g. scn/Merge-v1 or HalfCheetah-v5."""
     num_envs: int = 1
     """Envs stepped together."""
     steps: int = 1000
@@ -782,7 +788,7 @@ class RenderCmd:
     """Play a trained policy (or random actions) in a driving env and write a GIF or a PNG strip.
 
     scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v0 --random --out FILE.png shows an untrained episode.
+    scn/Merge-v1 --random --out FILE.png shows an untrained episode.
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None

@@ -1,6 +1,7 @@
 """Test-time evaluation of a trained policy, with the paper's noise injection (experiment set 2).
 
-The policy acts deterministically (Gaussian mean, argmax, ES output); the episode loop and the
+The policy acts deterministically (Gaussian mean, argmax, ES output), or, ``stochastic``, samples
+its action distribution (PPO / ACKTR); the episode loop and the
 noise semantics are ``scn.trainers.rollout.play_episodes``. Noise is drawn at test time only.
 """
 
@@ -20,16 +21,20 @@ from scn.trainers.rollout import EpisodeResults, play_episodes
 
 def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_noise: float = 0.0,
              obs_noise: float = 0.0, view: View = "full", seed: int = 0,
-             env: gym.Env | None = None) -> EpisodeResults:
+             env: gym.Env | None = None, stochastic: bool = False) -> EpisodeResults:
     """Run ``episodes`` episodes (reset seeds ``seed, seed + 1, ...``) and return their returns.
 
     ``env``: an already made ``env_id`` env to reuse (left open); by default one is made and closed.
+    ``stochastic``: sample actions from the policy's distribution (PPO / ACKTR) instead of
+    taking its mean.
     """
     if env is not None:
-        return play_episodes(policy, env, episodes, action_noise, obs_noise, view, seed)
+        return play_episodes(policy, env, episodes, action_noise, obs_noise, view, seed,
+                             stochastic)
     env = make_env(env_id)
     try:
-        return play_episodes(policy, env, episodes, action_noise, obs_noise, view, seed)
+        return play_episodes(policy, env, episodes, action_noise, obs_noise, view, seed,
+                             stochastic)
     finally:
         env.close()
 

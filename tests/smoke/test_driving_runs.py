@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-ENV = "scn/Merge-v0"
+ENV = "scn/Merge-v1"
 TINY_PPO = ["--ppo.num-envs", "8", "--ppo.num-steps", "32", "--ppo.num-minibatches", "2",
             "--ppo.update-epochs", "1"]
 
@@ -70,7 +70,7 @@ def test_gymnasium_backend_trains_a_driving_env(tmp_path, scn_cli):
 
 def test_bad_input(tmp_path, scn_cli):
     res = scn_cli("train", "--env", "scn/Merj-v0", "--backend", "jax", "--out", str(tmp_path / "x"))
-    assert res.returncode == 2 and "did you mean scn/Merge-v0" in res.stderr
+    assert res.returncode == 2 and "did you mean scn/Merge-v1" in res.stderr
     res = scn_cli("train", "--env", "Hopper-v5", "--backend", "jax", "--out", str(tmp_path / "y"))
     assert res.returncode == 2 and "JAX-native" in res.stderr
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
@@ -83,7 +83,7 @@ def test_render_a_run_and_a_random_episode(ppo_run, tmp_path, scn_cli):
     assert res.returncode == 0, res.stderr
     gif = Image.open(tmp_path / "ep.gif")
     assert gif.n_frames == 21 and "20 steps" in res.stdout
-    res = scn_cli("render", "--env", "scn/UnprotectedLeftTurn-v0", "--random", "--out",
+    res = scn_cli("render", "--env", "scn/UnprotectedLeftTurn-v1", "--random", "--out",
                   str(tmp_path / "strip.png"), "--max-steps", "15")
     assert res.returncode == 0, res.stderr
     strip = Image.open(tmp_path / "strip.png")

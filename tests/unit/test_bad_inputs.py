@@ -46,7 +46,7 @@ SWEEP = ["sweep", "--envs", "Pendulum-v1", "--seeds", "1", "--budget", "512",
          "--ppo.num-steps", "256", "--ppo.num-minibatches", "4", "--out", "out/sweep"]
 EXPERIMENT = ["experiment", "run", "scn-vs-mlp", "--envs", "Pendulum-v1", "--seeds", "1",
               "--budget", "4096", "--out", "out/exp"]
-RENDER = ["render", "--env", "scn/Merge-v0", "--random", "--max-steps", "3", "--out",
+RENDER = ["render", "--env", "scn/Merge-v1", "--random", "--max-steps", "3", "--out",
           "out/episode.gif"]
 PARAMS = ["params", "--obs-dim", "3", "--act-dim", "1", "--policy"]
 ACCEPTED = "accepted: mlp-W"

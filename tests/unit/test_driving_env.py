@@ -556,17 +556,19 @@ def merge_gap_policy(env):
 def _rollout(name: str, n: int):
     """Jitted: (policy name) -> per-env (return, crash, goal, truncated) of one episode each."""
     env = env_of(name)
-    policies = {"full_throttle": lambda st: jnp.ones_like(st.s),
-                "brake": lambda st: -jnp.ones_like(st.s),
-                "gap": (left_turn_gap_policy(env, _conflict_table(env)) if name == "left_turn"
-                        else merge_gap_policy(env))}
+    gap = (left_turn_gap_policy(env, _conflict_table(env)) if name == "left_turn"
+           else merge_gap_policy(env))
+    policies = {"full_throttle": lambda st, k: jnp.ones_like(st.s),
+                "brake": lambda st, k: -jnp.ones_like(st.s),
+                "random": lambda st, k: jax.random.normal(k, st.s.shape),
+                "gap": lambda st, k: gap(st)}
 
     def run(policy, keys):
         state, _ = env.reset_batch(keys)
 
-        def body(carry, _):
+        def body(carry, k):
             state, ret, done, crash, goal, trunc = carry
-            new, _, r, d, info = env.step_batch(state, policy(state)[:, None])
+            new, _, r, d, info = env.step_batch(state, policy(state, k)[:, None])
             live = ~done
             ret = ret + jnp.where(live, r, 0.0)
             crash, goal = crash | (live & info["crash"]), goal | (live & info["goal"])
@@ -575,7 +577,7 @@ def _rollout(name: str, n: int):
 
         z = jnp.zeros(n, bool)
         (_, ret, _, crash, goal, trunc), _ = jax.lax.scan(
-            body, (state, jnp.zeros(n), z, z, z, z), None, length=env.max_steps)
+            body, (state, jnp.zeros(n), z, z, z, z), jax.random.split(keys[0], env.max_steps))
         return ret, crash, goal, trunc
 
     return {k: jax.jit(functools.partial(run, p)) for k, p in policies.items()}
@@ -585,7 +587,7 @@ def _rollout(name: str, n: int):
 def test_full_throttle_crashes_often_and_does_not_solve_the_task(name):
     keys = jax.random.split(jax.random.key(21), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["full_throttle"](keys))
-    # 1024 episodes (benchmarks/driving_reference_policies.py): 0.48 (left turn), 0.95 (merge)
+    # 1000 episodes (benchmarks/driving_reference_policies.py): 0.92 (left turn), 0.95 (merge)
     assert crash.mean() >= 0.35
     assert ret.mean() < 50
     assert np.all((ret > 50) == goal)  # a return above 50 means the goal, without a crash
@@ -603,10 +605,21 @@ def test_waiting_forever_times_out_with_a_negative_return(name):
 def test_a_scripted_gap_policy_solves_most_episodes(name):
     keys = jax.random.split(jax.random.key(22), 256)
     ret, crash, goal, _ = (np.asarray(a) for a in _rollout(name, 256)["gap"](keys))
-    # 1024 episodes (benchmarks/driving_reference_policies.py): 0.85 (left turn), 0.91 (merge)
+    # 1000 episodes (benchmarks/driving_reference_policies.py): 0.96 (left turn), 0.91 (merge)
     assert (ret > 50).mean() >= 0.7
     assert np.all((ret > 50) == goal)
     assert crash.mean() <= 0.1
+
+
+def test_left_turn_needs_a_gap():
+    """Issue 18's bar over 512 episodes, with margin (1000 episodes, docs/driving.md: full
+    throttle 0.08, random 0.04, brake 0, gap policy 0.96 reach the goal)."""
+    keys = jax.random.split(jax.random.key(23), 512)
+    goal = {k: np.asarray(f(keys)[2]).mean() for k, f in _rollout("left_turn", 512).items()}
+    assert goal["full_throttle"] <= 0.13
+    assert goal["brake"] == 0.0
+    assert goal["random"] <= 0.08
+    assert goal["gap"] >= 0.85
 
 
 def test_render_free_state_is_single_env_pytree():

@@ -10,7 +10,7 @@ from scn.errors import ScnError
 
 def test_builtin_families():
     assert family_of("HalfCheetah-v5").name == "mujoco"
-    assert family_of("scn/Merge-v0").name == "driving"
+    assert family_of("scn/Merge-v1").name == "driving"
     assert family_of("ALE/Pong-v5").name == "ale"
     assert family_of("CartPole-v1") is None
 
@@ -48,3 +48,11 @@ def test_missing_simulator_names_the_extra(restore_families):
 def test_unknown_id_suggests_close_ones():
     with pytest.raises(ScnError, match="did you mean Hopper-v5"):
         make_env("Hoper-v5")
+
+
+@pytest.mark.parametrize("old", ["scn/UnprotectedLeftTurn-v0", "scn/Merge-v0"])
+def test_retired_driving_ids_name_their_replacement(old):
+    new = old.replace("-v0", "-v1")
+    with pytest.raises(ScnError, match=f"{old} is retired .*: use {new}$"):
+        make_env(old)
+    assert make_env(new).observation_space.shape == (52,)

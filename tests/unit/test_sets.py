@@ -106,11 +106,11 @@ def test_locomotor_driving_atari_grids():
     assert {c.algo for c in loco.cells} == {"es"}
     assert [c.policy for c in loco.cells[:3]] == ["loco-16", "scn-16", "mlp-64"]
     drive = sets.driving(seeds=(1,))
-    assert dims(drive)["env_id"] == ["scn/Merge-v0", "scn/UnprotectedLeftTurn-v0"]
+    assert dims(drive)["env_id"] == ["scn/Merge-v1", "scn/UnprotectedLeftTurn-v1"]
     assert {c.backend for c in drive.cells} == {"jax"}  # ES too: the one switch
     assert {c.config.population for c in drive.cells if c.algo == "es"} == {120}
     assert {c.config.ent_coef for c in drive.cells if c.algo == "ppo"} == {0.03}
-    assert drive.cells[0].run_dir == "scn_UnprotectedLeftTurn-v0/es/scn-16/seed-1"
+    assert drive.cells[0].run_dir == "scn_UnprotectedLeftTurn-v1/es/scn-16/seed-1"
     atari = sets.atari(overrides={"ppo": {"num_envs": 4}})
     assert dims(atari)["seed"] == [0, 1, 2] and dims(atari)["total_timesteps"] == [10_000_000]
     assert {c.policy for c in atari.cells} == {"cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"}
@@ -274,7 +274,7 @@ def test_experiment_list(capsys):
     (["experiment", "run", "scn-vs-mlp", "--budget", "0"], "budget must be a positive"),
     (["experiment", "run", "scn-vs-mlp", "--envs", "HalfCheetah-v9"], "did you mean HalfCheetah"),
     (["experiment", "run", "atari"], "pip install 'scn[atari]'"),
-    (["experiment", "run", "driving", "--envs", "scn/Merj-v0"], "did you mean scn/Merge-v0"),
+    (["experiment", "run", "driving", "--envs", "scn/Merj-v0"], "did you mean scn/Merge-v1"),
     (["sweep", "--envs", "Hopper-v5", "--policies"], "empty grid: no policies"),
     (["sweep", "--envs", "Hopper-v5", "--executor", "ray", "--ray-address", "127.0.0.1:9"],
      "does not answer"),

@@ -128,7 +128,7 @@ def test_interrupted_run_resumes_exactly(search, tmp_path):
 def test_registry_rules(search):
     assert list(trainers())[:3] == ["ppo", "es", "search"]
     with pytest.raises(ScnError, match="supports the backends gymnasium, not 'jax'"):
-        train(RunSpec("scn/Merge-v0", "linear", 1, 100, "jax"), SearchConfig(), "/nonexistent")
+        train(RunSpec("scn/Merge-v1", "linear", 1, 100, "jax"), SearchConfig(), "/nonexistent")
     with pytest.raises(ScnError, match="already belongs to 'search'"):
         register(Trainer("other", SearchConfig, SearchLearner, ("gymnasium",), "es"))
 

@@ -1,8 +1,8 @@
 """Environments: Gymnasium ids behind one ``make_env`` (env families), host vector envs, and our
 JAX-native driving envs.
 
-Importing this package registers the JAX-native ids (``scn/UnprotectedLeftTurn-v0``,
-``scn/Merge-v0``) with Gymnasium, so ``gymnasium.make`` and ``gymnasium.make_vec`` know them.
+Importing this package registers the JAX-native ids (``scn/UnprotectedLeftTurn-v1``,
+``scn/Merge-v1``) with Gymnasium, so ``gymnasium.make`` and ``gymnasium.make_vec`` know them.
 """
 
 from scn.envs.jax_envs import is_jax_env, jax_env_ids, make_jax_env, register_all

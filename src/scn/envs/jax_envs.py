@@ -7,9 +7,9 @@ state, actions, keys)``, and ``obs_size``, ``act_size``, ``action_low``, ``actio
 ``max_steps``. Trainers run them inside ``jit`` (``--backend jax``); everything else sees them
 through Gymnasium:
 
-* ``gymnasium.make("scn/Merge-v0")`` (after ``import scn.envs``) gives ``JaxGymEnv``: one env,
+* ``gymnasium.make("scn/Merge-v1")`` (after ``import scn.envs``) gives ``JaxGymEnv``: one env,
   one jitted step per call;
-* ``gymnasium.make_vec("scn/Merge-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+* ``gymnasium.make_vec("scn/Merge-v1", num_envs=N, vectorization_mode="vector_entry_point")``
   gives ``JaxVectorEnv``: N envs advanced by one batched jitted step, reset in the same step
   they finish (Gymnasium's ``SAME_STEP`` autoreset).
 """
@@ -27,9 +27,14 @@ from scn.errors import ScnError
 # env id -> (factory, keyword arguments); "module:function" factories are imported lazily (JAX is
 # not free to load)
 _REGISTRY: dict[str, tuple[str | Callable, dict[str, Any]]] = {
-    "scn/UnprotectedLeftTurn-v0": ("scn.envs.driving:make_driving_env", {"scenario": "left_turn"}),
-    "scn/Merge-v0": ("scn.envs.driving:make_driving_env", {"scenario": "merge"}),
+    "scn/UnprotectedLeftTurn-v1": ("scn.envs.driving:make_driving_env", {"scenario": "left_turn"}),
+    "scn/Merge-v1": ("scn.envs.driving:make_driving_env", {"scenario": "merge"}),
 }
+
+# ids whose episodes changed: refused with the id that replaced them (-v1: the left turn's
+# traffic comes in platoons, docs/driving.md; Merge is unchanged but bumped with it)
+RETIRED_IDS: dict[str, str] = {"scn/UnprotectedLeftTurn-v0": "scn/UnprotectedLeftTurn-v1",
+                               "scn/Merge-v0": "scn/Merge-v1"}
 
 
 def register_jax_env(env_id: str, factory: str | Callable, **kwargs: Any) -> None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from scn.envs.jax_envs import RETIRED_IDS
 from scn.errors import ScnError, require
 
 
@@ -99,6 +100,8 @@ def family_of(env_id: str) -> EnvFamily | None:
 def check_env_id(env_id: str) -> EnvFamily | None:
     """Raise a ScnError for an unknown env id (naming the closest known ids) or one whose
     simulator is not installed (naming the extra); returns its family."""
+    if env_id in RETIRED_IDS:
+        raise ScnError(f"{env_id} is retired (its episodes changed): use {RETIRED_IDS[env_id]}")
     family = family_of(env_id)
     if family is not None:
         family.prepare(env_id)

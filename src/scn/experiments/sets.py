@@ -36,7 +36,7 @@ MUJOCO_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "A
 # the legged ones, for the Locomotor Net case study (Figure 10)
 LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                     "Humanoid-v5")
-DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v0", "scn/Merge-v0")
+DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v1", "scn/Merge-v1")
 # PPO on the driving envs (the paper gives no settings): 256 envs stepped inside XLA, 32 steps
 # each, 4 minibatches x 4 epochs with a learning rate of 2e-3 (ppo2: 3e-4). These solve both
 # scenarios with SCN-16 and MLP-64 on seeds 1-3 (docs/results.md) at 4x the speed of the
@@ -246,7 +246,7 @@ def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
             overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
     """SCN-16 vs MLP-64 on the urban driving scenarios with ES and PPO (paper set 6, Table 2).
 
-    Needs our JAX-native driving envs (``scn/UnprotectedLeftTurn-v0``, ``scn/Merge-v0``), which
+    Needs our JAX-native driving envs (``scn/UnprotectedLeftTurn-v1``, ``scn/Merge-v1``), which
     every trainer steps inside XLA (backend ``jax``).
     """
     check_grid_options(budget, seeds, envs, algos, "driving")
@@ -321,8 +321,8 @@ EXPERIMENTS: Mapping[str, ExperimentSet] = MappingProxyType({s.name: s for s in 
                   "Sec. 6: Locomotor Net vs SCN-16 vs MLP-64 with ES (Fig. 10)"),
     ExperimentSet("driving", driving,
                   "set 6: SCN-16 vs MLP-64 on urban driving, ES and PPO (Table 2)",
-                  needs="scn's urban driving envs (scn.envs.driving: scn/UnprotectedLeftTurn-v0, "
-                        "scn/Merge-v0)"),
+                  needs="scn's urban driving envs (scn.envs.driving: scn/UnprotectedLeftTurn-v1, "
+                        "scn/Merge-v1)"),
     ExperimentSet("atari", atari,
                   "set 7: SCN-8 vs MLP-512 (+ MLP-8) on Atari with PPO (Table 3, Fig. 9)",
                   needs="the Atari extra: pip install 'scn[atari]'"),

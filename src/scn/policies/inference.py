@@ -130,6 +130,21 @@ class InferencePolicy:
 
     __call__ = act
 
+    def sample(self, obs: np.ndarray, rng: np.random.Generator,
+               t: np.ndarray | float | None = None, view: View = "full") -> np.ndarray:
+        """A draw from the action distribution the policy was trained with, ``[act]`` /
+        ``[B, act]`` (discrete: an integer / ``[B]``): Gaussian heads add ``exp(log_std)`` times
+        standard normal noise to the mean (unclipped, like PPO's behaviour actions), categorical
+        heads sample the softmax of the logits (Gumbel-max). ES policies have no distribution."""
+        out = self.raw(obs, t, view)
+        if self.policy.head == "gaussian":
+            std = np.exp(np.asarray(self.policy.log_std(self.params), np.float64))
+            return (out + std * rng.standard_normal(np.shape(out))).astype(np.float32)
+        if self.policy.head == "categorical":
+            return np.argmax(out - np.log(-np.log(rng.random(np.shape(out)))), axis=-1)
+        raise ScnError("ES policies are deterministic: they have no action distribution to "
+                       "sample (stochastic evaluation needs a PPO or ACKTR policy)")
+
 
 class SumPolicy:
     """Several trained policies whose raw outputs add up: the paper's pseudo-SCN.

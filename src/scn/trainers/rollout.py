@@ -78,12 +78,14 @@ class EpisodeResults:
 
 def play_episodes(policy: InferencePolicy, env: gym.Env, episodes: int = 10,
                   action_noise: float = 0.0, obs_noise: float = 0.0, view: View = "full",
-                  seed: int = 0) -> EpisodeResults:
-    """Play ``episodes`` deterministic episodes (reset seeds ``seed, seed + 1, ...``).
+                  seed: int = 0, stochastic: bool = False) -> EpisodeResults:
+    """Play ``episodes`` episodes (reset seeds ``seed, seed + 1, ...``), deterministic by default.
 
     Gaussian noise of std ``action_noise`` is added to each action before it is clipped to the
     action space; noise of std ``obs_noise`` to each raw observation, before the policy's own
-    normalisation (a noisy sensor). Both are drawn from one generator seeded with ``seed``.
+    normalisation (a noisy sensor). ``stochastic``: actions are drawn from the policy's
+    distribution (``InferencePolicy.sample``: PPO / ACKTR) instead of its mean / argmax. All
+    draws come from one generator seeded with ``seed``.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
         raise ScnError(f"episodes must be an integer of at least 1, got {episodes!r}")
@@ -95,6 +97,10 @@ def play_episodes(policy: InferencePolicy, env: gym.Env, episodes: int = 10,
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ScnError(f"seed must be a non-negative integer, got {seed!r}")
     policy.policy.check_view(view)
+    if stochastic and (policy.policy.head == "deterministic" or not hasattr(policy, "sample")):
+        raise ScnError("stochastic evaluation samples the action distribution of a PPO or ACKTR "
+                       f"policy; this {policy.policy.spec.name} policy is deterministic (ES) or "
+                       "a sum of policies")
     rng = np.random.default_rng(seed)
     dt = float(getattr(env.unwrapped, "dt", 1.0))
     box = policy.policy.action.kind == "box"
@@ -109,13 +115,16 @@ def play_episodes(policy: InferencePolicy, env: gym.Env, episodes: int = 10,
         while not done:
             if obs_noise:
                 obs = obs + obs_noise * rng.standard_normal(np.shape(obs))
+            if stochastic:
+                action = policy.sample(obs, rng, steps * dt, view)
             if box:
-                action = policy.raw(obs, steps * dt, view)
+                if not stochastic:
+                    action = policy.raw(obs, steps * dt, view)
                 if action_noise:
                     action = action + action_noise * rng.standard_normal(action.shape)
                 action = np.clip(action, low, high)
             else:
-                action = int(policy.act(obs, steps * dt, view))
+                action = int(action if stochastic else policy.act(obs, steps * dt, view))
             obs, reward, terminated, truncated, _ = env.step(action)
             total, steps = total + float(reward), steps + 1
             done = terminated or truncated

@@ -14,9 +14,10 @@ Layouts (right-hand traffic, lanes ``lane_width`` = w = 3.5 m wide):
 * ``left_turn``: a four-way intersection of two roads with ``num_lanes`` (2) lanes per direction,
   centred on the origin. The ego approaches from the south in the inner northbound lane
   (x = +w/2) and turns left (a quarter circle of radius (num_lanes + 1/2) w) into the inner
-  westbound lane (y = +w/2). Oncoming traffic (``num_traffic`` = 16 cars, 8 per lane) drives
-  south in both southbound lanes straight through without yielding; the ego must pick a gap in
-  both. Goal: ``goal_distance`` (25 m) past the end of the turn. Time limit 30 s.
+  westbound lane (y = +w/2). Oncoming traffic (``num_traffic`` = 20 cars, 10 per lane) drives
+  south in both southbound lanes straight through without yielding, each lane's cars as one
+  tight platoon that is passing when the ego arrives, then one long gap: the ego must wait for
+  the gap in both lanes. Goal: ``goal_distance`` (25 m) past the end of the turn. Time limit 30 s.
 * ``merge``: one eastbound main lane (y = 0) of dense traffic (12 cars); the ego's on-ramp meets
   it at ``ramp_angle_deg`` (15 deg) and bends into it (an arc of ``merge_radius``, 50 m) at the
   merge point x = 0, then follows the main lane. Traffic ignores the ego until the ego's centre is
@@ -169,9 +170,6 @@ class DrivingConfig:
     traffic_spawn_gap: float = 10.0
     """m, least bumper-to-bumper gap between traffic cars at reset; the rest of the loop is
     shared out at random"""
-    traffic_gap_power: float = 1.0
-    """spawn-gap weights are Exp(1) ** power: 1 spreads the free road like a Poisson stream,
-    larger powers bunch traffic into platoons with a few long gaps between them"""
     traffic_spawn_speed: tuple[float, float] = (8.0, 12.0)
     """range of traffic initial speeds (m/s)"""
     traffic_desired_speed: tuple[float, float] = (10.0, 13.0)
@@ -224,13 +222,20 @@ class LeftTurnConfig(DrivingConfig):
     """Unprotected left turn across oncoming traffic (see the module docstring)."""
 
     time_limit_s: float = 30.0
-    num_traffic: int = 16
     num_lanes: int = 2
     """lanes per direction on the north-south road (1 or 2); traffic drives in every
     southbound lane, num_traffic / num_lanes cars each"""
     ego_spawn_s: tuple[float, float] = (15.0, 30.0)
     ego_spawn_speed: tuple[float, float] = (2.0, 6.0)
-    traffic_gap_power: float = 3.0
+    num_traffic: int = 20
+    traffic_spawn_gap: float = 7.0
+    traffic_time_gap: tuple[float, float] = (0.8, 1.2)
+    platoon_gap_spread: float = 3.0
+    """m; a lane's cars spawn as one platoon, consecutive cars traffic_spawn_gap plus
+    U(0, spread) apart (bumper to bumper); the rest of the loop is one long gap"""
+    gap_arrival_s: tuple[float, float] = (6.0, 12.0)
+    """range of the time (s) at which each lane's platoon has passed: its last car's rear axle
+    reaches the intersection's centre line if it kept its spawn speed (drawn per lane)"""
     approach_length: float = 40.0
     """m of straight northbound approach from track start to the stop line"""
     exit_length: float = 40.0
@@ -242,6 +247,9 @@ class MergeConfig(DrivingConfig):
     """On-ramp merge into a lane of dense traffic (see the module docstring)."""
 
     num_traffic: int = 12
+    traffic_gap_power: float = 1.0
+    """spawn-gap weights are Exp(1) ** power: 1 spreads the free road like a Poisson stream,
+    larger powers bunch traffic into platoons with a few long gaps between them"""
     ring_start: float = -160.0
     ring_length: float = 300.0
     traffic_spawn_speed: tuple[float, float] = (7.0, 10.0)
@@ -270,9 +278,9 @@ _POSITIVE = {"time_limit_s", "num_traffic", "observed_agents", "sensing_range", 
              "close_gap", "close_lateral", "slow_speed", "speed_limit", "approach_length",
              "exit_length", "ramp_length", "ramp_angle_deg", "merge_radius", "yield_offset",
              "num_lanes", "traffic_gap_power"}
-_NON_NEGATIVE = {"traffic_spawn_gap", "traffic_accel_noise", "traffic_gap_noise",
-                 "traffic_lateral_jitter", "traffic_heading_jitter", "progress_reward",
-                 "close_penalty", "slow_penalty", "fast_penalty", "goal_reward"}
+_NON_NEGATIVE = {"traffic_spawn_gap", "platoon_gap_spread", "traffic_accel_noise",
+                 "traffic_gap_noise", "traffic_lateral_jitter", "traffic_heading_jitter",
+                 "progress_reward", "close_penalty", "slow_penalty", "fast_penalty", "goal_reward"}
 _STRICT_RANGES = {"traffic_desired_speed", "traffic_time_gap"}  # lo must be > 0
 
 
@@ -327,10 +335,11 @@ def make_config(scenario: str, **overrides: Any) -> DrivingConfig:
     if cfg.num_traffic % lanes:
         raise ScnError(f"num_traffic must be a multiple of the {lanes} traffic lanes, got "
                        f"{cfg.num_traffic}")
-    need = cfg.num_traffic // lanes * (cfg.car_length + cfg.traffic_spawn_gap)
+    most = cfg.traffic_spawn_gap + getattr(cfg, "platoon_gap_spread", 0.0)  # left turn: platoons
+    need = cfg.num_traffic // lanes * (cfg.car_length + most)
     if need > cfg.ring_length:
-        raise ScnError(f"{scenario}: {cfg.num_traffic // lanes} cars per lane with spawn gap "
-                       f"{cfg.traffic_spawn_gap:g} m need ring_length >= {need:g} m, got "
+        raise ScnError(f"{scenario}: {cfg.num_traffic // lanes} cars per lane with spawn gaps "
+                       f"up to {most:g} m need ring_length >= {need:g} m, got "
                        f"{cfg.ring_length:g}")
     if cfg.max_steer > np.pi / 4 or cfg.traffic_heading_jitter > np.pi / 4:
         raise ScnError("max_steer and traffic_heading_jitter must be at most pi/4")
@@ -670,18 +679,31 @@ class DrivingEnv:
         # split by Exp(1) ** power weights) around the loop, at a random phase; car i follows
         # car i - 1. (Materialised at each cross-car step: fused, every car would redo the
         # others' logs.)
-        weights = materialize(jnp.asarray(self._gap_weight_table)[u_gap])
-        free = cfg.ring_length - per_lane * (cfg.car_length + cfg.traffic_spawn_gap)
-        gaps = materialize((cfg.car_length + cfg.traffic_spawn_gap)
-                           + (free / lanes.lane_sum(weights)) * weights)
-        behind = []
+        speed = materialize(rng(u_speed, cfg.traffic_spawn_speed))
+        if isinstance(cfg, LeftTurnConfig):
+            # one platoon per lane: tight gaps, the rest of the loop one long gap behind it
+            gaps = materialize((cfg.car_length + cfg.traffic_spawn_gap) + cfg.platoon_gap_spread
+                               * ((u_gap.astype(jnp.float32) + 0.5) / 4096.0))
+        else:
+            weights = materialize(jnp.asarray(self._gap_weight_table)[u_gap])
+            free = cfg.ring_length - per_lane * (cfg.car_length + cfg.traffic_spawn_gap)
+            gaps = materialize((cfg.car_length + cfg.traffic_spawn_gap)
+                               + (free / lanes.lane_sum(weights)) * weights)
+        behind, heads = [], []
         for lane in range(n_lanes):  # distance of each car behind its lane's first car
             run = jnp.zeros_like(s)
             for i in range(per_lane):
                 behind.append(run)
                 if i + 1 < per_lane:
                     run = run + gaps[lane * per_lane + i + 1]
-        phase = jnp.repeat(u_phase, per_lane, axis=0) * cfg.ring_length
+            if isinstance(cfg, LeftTurnConfig):
+                # the last car (run behind the first) clears the centre line (lane coordinate
+                # 0) after gap_arrival_s at its spawn speed; the first car is run ahead of it
+                t_clear = rng(u_phase[lane], cfg.gap_arrival_s)
+                heads.append(run - speed[(lane + 1) * per_lane - 1] * t_clear)
+            else:
+                heads.append(cfg.ring_start + u_phase[lane] * cfg.ring_length)
+        phase = jnp.repeat(jnp.stack(heads), per_lane, axis=0) - cfg.ring_start
         pos = materialize(cfg.ring_start + jnp.mod(phase - jnp.stack(behind), cfg.ring_length))
         lat = cfg.traffic_lateral_jitter * (2.0 * u_lat - 1.0)
         tx, ty = lanes.point(pos, lat)
@@ -694,7 +716,7 @@ class DrivingEnv:
             ego_x=fx - cfg.wheelbase * cs, ego_y=fy - cfg.wheelbase * sn, ego_heading=h,
             ego_v=rng(u_v, cfg.ego_spawn_speed), ego_sin=sn, ego_cos=cs, x=tx, y=ty,
             heading=wrap_angle(lanes.headings(s.ndim) + jitter),
-            v=rng(u_speed, cfg.traffic_spawn_speed), sin=uy * j_cs + ux * j_sn,
+            v=speed, sin=uy * j_cs + ux * j_sn,
             cos=ux * j_cs - uy * j_sn, v0=rng(u_v0, cfg.traffic_desired_speed),
             time_gap=rng(u_T, cfg.traffic_time_gap),
             standstill_gap=rng(u_s0, cfg.traffic_standstill_gap),
@@ -706,7 +728,7 @@ class DrivingEnv:
         """Exp(1) ** traffic_gap_power at the 4096 midpoint quantiles: spawn-gap weights by
         table lookup (a log and a power per car and step, under auto-reset, cost more)."""
         u = (np.arange(4096) + 0.5) / 4096
-        return (-np.log(u)) ** self.config.traffic_gap_power
+        return (-np.log(u)) ** getattr(self.config, "traffic_gap_power", 1.0)
 
     def _lane_s(self, st: DrivingState) -> jax.Array:
         """``[M, *batch]`` lane coordinate of every traffic car's rear axle."""
