@@ -155,6 +155,10 @@ class TrainOptions:
     """Policy spec: scn-16, mlp-64, mlp-16, linear, loco-16, scn-32x32, ..."""
     seed: int = 1
     """Seed of every random stream (the paper uses seeds 1..5)."""
+    seeds: tuple[int, ...] = ()
+    """Several seeds of this run instead of --seed, trained together (backend jax: one XLA
+    program per iteration, vmap over the seeds; otherwise one after another), each into its own
+    run directory: --out must then contain {seed}."""
     total_timesteps: int = 2_000_000
     """Training budget in env steps (the paper: 2M)."""
     out: str | None = None
@@ -169,34 +173,44 @@ class TrainOptions:
     progress: bool = True
     """Show a progress bar."""
 
-    def out_dir(self) -> Path:
+    def out_dir(self, seed: int | None = None) -> Path:
+        seed = self.seed if seed is None else seed
         if self.out is not None:
-            return Path(self.out)
+            return Path(self.out.replace("{seed}", str(seed)))
         from scn.policies.specs import normalize_spec
         from scn.rundir import run_path
 
-        return Path("runs") / run_path(self.env, self.algo, normalize_spec(self.policy), self.seed)
+        return Path("runs") / run_path(self.env, self.algo, normalize_spec(self.policy), seed)
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.policies.specs import normalize_spec
-        from scn.trainers import RunSpec, get_trainer, train
+        from scn.trainers import RunSpec, get_trainer, train_seeds
 
         get_trainer(self.algo)
         refuse_other_trainers(given, (self.algo,), f"--algo {self.algo}")
-        spec = RunSpec(self.env, normalize_spec(self.policy), self.seed, self.total_timesteps,
-                       self.backend, self.checkpoint_every)
-        out = self.out_dir()
-        existed = out.exists()
+        seeds = list(self.seeds) or [self.seed]
+        if len(set(seeds)) != len(seeds):
+            raise ScnError(f"--seeds must be distinct, got {' '.join(map(str, seeds))}")
+        if len(seeds) > 1 and self.out is not None and "{seed}" not in self.out:
+            raise ScnError("--out must contain {seed} when --seeds trains several seeds (each "
+                           "into its own run directory), e.g. --out runs/x/seed-{seed}")
+        specs = [RunSpec(self.env, normalize_spec(self.policy), seed, self.total_timesteps,
+                         self.backend, self.checkpoint_every) for seed in seeds]
+        outs = [self.out_dir(seed) for seed in seeds]
+        existed = [out.exists() for out in outs]
         try:
             with progress_bar(self.progress) as report:
-                s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+                summaries = train_seeds(specs, getattr(self, self.algo), [str(o) for o in outs],
+                                        self.resume, report)
         except BrokenPipeError:
             raise
         except OSError as e:
-            raise ScnError(train_os_error(e, out, existed)) from e
-        print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
-              f"{s.final_reward:.1f}, average episodic reward {s.average_episodic_reward:.1f}, "
-              f"{s.steps_per_second:.0f} steps/s")
+            hit = next((o for o in outs if e.filename and str(o) in str(e.filename)), outs[0])
+            raise ScnError(train_os_error(e, hit, existed[outs.index(hit)])) from e
+        for out, s in zip(outs, summaries, strict=True):
+            print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
+                  f"{s.final_reward:.1f}, average episodic reward "
+                  f"{s.average_episodic_reward:.1f}, {s.steps_per_second:.0f} steps/s")
 
 
 def os_error_parts(e: OSError) -> tuple[str, str]:

@@ -338,3 +338,99 @@ def test_runs_dir_inside_a_run_directory_is_refused(tmp_path):
     with pytest.raises(ScnError, match="inside the run directory"):
         run_sweep(Sweep("t", (toy(1),)), run / "sweep", executor, echo=lambda _: None)
     assert not (run / "sweep").exists() and executor.closed
+
+
+# -- seeds of a JAX-env cell as one job ----------------------------------------------------------
+class ToySeeds:
+    """A multi-seed learner over ToyLearners (what PPOSeeds / ESSeeds are for JAX envs)."""
+
+    def __init__(self, runs, cfg):
+        self.learners = [ToyLearner(r, cfg) for r in runs]
+        self.total_timesteps = runs[0].total_timesteps
+
+    def done(self, i, iteration, timesteps):
+        return self.learners[i].done(iteration, timesteps)
+
+    def start(self):
+        pass
+
+    def iterate(self, iteration, active):
+        return [lr.iterate(iteration) if a else None
+                for lr, a in zip(self.learners, active, strict=True)]
+
+    def state_dict(self, i):
+        return self.learners[i].state_dict()
+
+    def load_state_dicts(self, states):
+        pass
+
+    def save_policy(self, i, path, metadata):
+        self.learners[i].save_policy(path, metadata)
+
+    def summary_extra(self, i, iteration):
+        return {}
+
+    def close(self):
+        pass
+
+
+@pytest.fixture
+def toy_jax():
+    t = register(Trainer("toyjax", ToyJaxConfig, ToyLearner, backends=("jax",),
+                         policy_family="ppo", make_multi_learner=ToySeeds))
+    yield t
+    unregister("toyjax")
+
+
+@dataclass(frozen=True)
+class ToyJaxConfig(ToyConfig):
+    pass
+
+
+def toy_jax_cell(seed: int, policy: str = "mlp-4") -> Cell:
+    return Cell("toyjax", "Toy-v0", policy, seed, 16, None, backend="jax")
+
+
+class GroupingExecutor(FakeExecutor):
+    groups_seeds = True
+
+    def wait(self):
+        job, outcome = super().wait()
+        for member in job.members:
+            member.path.mkdir(parents=True, exist_ok=True)
+            (member.path / "config.json").write_text(json.dumps(member.cell.expected_config()))
+            (member.path / "summary.json").write_text(json.dumps(
+                {"final_reward": 1.5, "average_episodic_reward": 0.5}))
+        return job, outcome
+
+
+def test_seeds_of_a_jax_cell_train_as_one_job(tmp_path, toy_jax):
+    cells = (*(toy_jax_cell(s) for s in (1, 2, 3)), toy_jax_cell(1, "mlp-8"), toy(1))
+    finished_run(tmp_path, toy_jax_cell(4))  # a finished seed is skipped, not grouped
+    cells = (*cells, toy_jax_cell(4))
+    ex, lines = GroupingExecutor(slots=2), []
+    result = run_sweep(Sweep("s", cells), tmp_path, ex, lines.append)
+    groups = [[j.cell.seed for j in job.jobs] for job in ex.submitted]
+    assert groups == [[1, 2, 3], [1], [1]]
+    assert [j.cell.policy for j in ex.submitted] == ["mlp-4", "mlp-8", "mlp-4"]
+    lead = ex.submitted[0]
+    args = lead.train_args()
+    assert args[args.index("--seeds") + 1:][:3] == ["1", "2", "3"] and "--seed" not in args
+    assert args[args.index("--out") + 1] == str(tmp_path / "Toy-v0/toyjax/mlp-4/seed-{seed}")
+    assert (result.done, result.skipped) == (5, 1) and result.ok
+    assert not list(tmp_path.rglob("*.lock"))
+    # a plain executor (Ray) gets one job per seed
+    ex = FakeExecutor(slots=2)
+    run_sweep(Sweep("s2", cells[:3]), tmp_path / "b", ex, lambda _: None)
+    assert [len(j.jobs) for j in ex.submitted] == [1, 1, 1]
+
+
+def test_inline_executor_trains_a_seed_group(tmp_path, toy_jax):
+    cells = tuple(toy_jax_cell(s) for s in (1, 2))
+    result = run_sweep(Sweep("s", cells), tmp_path, InlineExecutor(), lambda _: None)
+    assert result.done == 2
+    for c in cells:
+        summary = json.loads((tmp_path / c.run_dir / "summary.json").read_text())
+        assert summary["seed"] == c.seed and summary["timesteps"] == 16
+    member_log = (tmp_path / (cells[1].run_dir + ".log")).read_text()
+    assert "trained with seed-1 (output in seed-1.log)" in member_log

@@ -1,6 +1,7 @@
 """Trainers behind one contract (``scn.trainers.base``): PPO, ES, and whatever is registered.
 
-``train(RunSpec(...), PPOConfig(), out)`` trains one run; ``trainers()`` lists the registry.
+``train(RunSpec(...), PPOConfig(), out)`` trains one run; ``train_seeds`` several seeds of one run
+(one XLA program for JAX-native envs); ``trainers()`` lists the registry.
 """
 
 from scn.trainers.base import (
@@ -11,8 +12,9 @@ from scn.trainers.base import (
     get_trainer,
     register,
     train,
+    train_seeds,
     trainers,
 )
 
 __all__ = ["ProgressInfo", "RunSpec", "Summary", "Trainer", "get_trainer", "register", "train",
-           "trainers"]
+           "train_seeds", "trainers"]

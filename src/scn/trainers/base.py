@@ -13,6 +13,7 @@ docs/architecture.md walks through an example.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 import time
@@ -140,6 +141,38 @@ class Learner(Protocol):
     def close(self) -> None: ...
 
 
+class MultiLearner(Protocol):
+    """Several seeds of one cell trained together, built by ``Trainer.make_multi_learner`` from
+    runs that differ in their seed alone (``train_seeds`` drives it).
+
+    One call of ``iterate`` advances every active seed by one iteration (for JAX-native envs: one
+    XLA program, ``vmap`` over the seeds). Seed ``i``'s ``state_dict(i)``, policy and summary
+    are what its own ``Learner`` would have produced (equal to float tolerance), and its
+    checkpoints are the single-seed learner's, so either can resume the other's run.
+    """
+
+    total_timesteps: int
+    """The budget of every seed, as it will be run."""
+
+    def done(self, index: int, iteration: int, timesteps: int) -> bool: ...
+
+    def start(self) -> None: ...
+
+    def iterate(self, iteration: int, active: list[bool]) -> list[Iteration | None]:
+        """Iteration ``iteration`` of every seed with ``active[i]``; None for the others (whose
+        state does not change)."""
+
+    def state_dict(self, index: int) -> dict[str, Any]: ...
+
+    def load_state_dicts(self, states: list[dict[str, Any]]) -> None: ...
+
+    def save_policy(self, index: int, path: Path, metadata: dict[str, Any]) -> None: ...
+
+    def summary_extra(self, index: int, iteration: int) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
+
+
 @dataclass(frozen=True)
 class Trainer:
     """A registry entry: everything the CLI, sweeps and experiment sets need to know."""
@@ -158,6 +191,9 @@ class Trainer:
     description: str = ""
     counter: str = "iteration"
     """Name of the first ``progress.csv`` column (ES: ``generation``)."""
+    make_multi_learner: Callable[[list[RunSpec], Any], MultiLearner] | None = None
+    """Builds a ``MultiLearner`` for several seeds of one cell on backend ``jax`` (None: the
+    trainer has none, and ``train_seeds`` trains the seeds one after another)."""
 
     def __post_init__(self):
         if not is_dataclass(self.config):
@@ -264,58 +300,174 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
         learner.close()
 
 
+def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
+                resume: bool | list[bool] = False,
+                progress: Progress | None = None) -> list[Summary]:
+    """Train several seeds of one cell, each into its own run directory (``outs[i]``), as one
+    program per iteration where the trainer has a ``MultiLearner`` and the backend is ``jax``.
+
+    Each run directory gets what ``train(runs[i], cfg, outs[i], resume[i])`` would write (logs,
+    checkpoints on the same schedule, policy, summary; the wall time is the group's). The runs
+    must differ in their seed alone. Seeds go one after another instead (``train``, same
+    results) when the trainer or backend has no multi-seed path, and when resumed runs are not
+    all at the same iteration (a group killed between two seeds' checkpoints, or a finished seed).
+    ``progress`` is called per iteration with the first active seed's numbers. A non-finite
+    metric in one seed stops the group (every seed keeps its last checkpoint).
+    """
+    flags = [resume] * len(runs) if isinstance(resume, bool) else list(resume)
+    if not runs or len(outs) != len(runs) or len(flags) != len(runs):
+        raise ScnError("train_seeds needs as many run directories and resume flags as runs")
+    seeds = [r.seed for r in runs]
+    if len(set(seeds)) != len(seeds) or any(
+            dataclasses.replace(r, seed=runs[0].seed) != runs[0] for r in runs):
+        raise ScnError(f"train_seeds trains seeds of one cell: the runs must differ in their "
+                       f"(distinct) seeds alone, got {runs}")
+    trainer = trainer_of(cfg)
+    if len(runs) == 1 or trainer.make_multi_learner is None or runs[0].backend != "jax":
+        return [train(r, cfg, o, f, progress) for r, o, f in zip(runs, outs, flags, strict=True)]
+    if runs[0].backend not in trainer.backends:
+        raise ScnError(f"{trainer.name} supports the backends {', '.join(trainer.backends)}, "
+                       f"not {runs[0].backend!r}")
+    learner = trainer.make_multi_learner(runs, cfg)  # validates everything; writes nothing
+    rundirs: list[RunDir] = []
+    try:
+        for run, out, flag in zip(runs, outs, flags, strict=True):
+            rundirs.append(RunDir(out, config_doc(trainer, run, cfg), resume=flag))
+        checkpoints = [rd.load_checkpoint() if flag and not rd.finished else None
+                       for rd, flag in zip(rundirs, flags, strict=True)]
+        at = {_checkpoint_iteration(c) for c in checkpoints}
+        run_one_by_one = any(rd.finished for rd in rundirs) or len(at) > 1
+        if not run_one_by_one:
+            return _run_seeds(trainer, runs, learner, rundirs, checkpoints, progress)
+    finally:
+        for rd in rundirs:
+            rd.close()
+        learner.close()
+    # resumed runs at different iterations: each on its own (a finished one returns its summary)
+    return [train(r, cfg, o, f, progress) for r, o, f in zip(runs, outs, flags, strict=True)]
+
+
+def _checkpoint_iteration(checkpoint: dict | None) -> int:
+    if checkpoint is None:
+        return 0
+    state = checkpoint["state"]
+    return int(state["iteration"] if "iteration" in state else state["generation"])
+
+
+def _run_seeds(trainer: Trainer, runs: list[RunSpec], learner: MultiLearner,
+               rundirs: list[RunDir], checkpoints: list[dict | None],
+               progress: Progress | None) -> list[Summary]:
+    """``_run`` for a group of seeds in lock step (all at the same iteration)."""
+    if checkpoints[0] is None:
+        learner.start()
+    else:
+        learner.load_state_dicts([c["state"] for c in checkpoints])
+    tracks = [_Track(trainer, run, rd, c)
+              for run, rd, c in zip(runs, rundirs, checkpoints, strict=True)]
+
+    def active() -> list[bool]:
+        return [not learner.done(i, t.iteration, t.timesteps) for i, t in enumerate(tracks)]
+
+    live = active()
+    while any(live):
+        it_start = time.perf_counter()
+        its = learner.iterate(tracks[live.index(True)].iteration, live)
+        seconds = time.perf_counter() - it_start
+        first = None
+        for i, (track, it) in enumerate(zip(tracks, its, strict=True)):
+            if it is None:
+                continue
+            sps = it.steps / seconds
+            recent_mean = track.record(it, sps)
+            done = learner.done(i, track.iteration, track.timesteps)
+            if track.iteration % track.run.checkpoint_every == 0 or done:
+                track.save(learner.state_dict(i), final=done)
+            if first is None:
+                first = ProgressInfo(track.timesteps, learner.total_timesteps, sps, recent_mean)
+        if progress is not None and first is not None:
+            progress(first)
+        live = active()
+    summaries = []
+    for i, track in enumerate(tracks):
+        if not track.ran:  # resumed from the last checkpoints of a group killed before summaries
+            track.save(learner.state_dict(i), final=True)
+        summaries.append(track.finish(lambda path, meta, i=i: learner.save_policy(i, path, meta),
+                                      learner.summary_extra(i, track.iteration)))
+    return summaries
+
+
+class _Track:
+    """One run's side of the lifecycle: its counters, logs, checkpoints and summary."""
+
+    def __init__(self, trainer: Trainer, run: RunSpec, rundir: RunDir, checkpoint: dict | None):
+        self.trainer, self.run, self.rundir = trainer, run, rundir
+        self.iteration, self.timesteps, self.wall_before = 0, 0, 0.0
+        if checkpoint is not None:
+            state = checkpoint["state"]
+            # "generation": ES checkpoints written before the trainer contract
+            self.iteration = int(state["iteration"] if "iteration" in state
+                                 else state["generation"])
+            self.timesteps, self.wall_before = int(checkpoint["timesteps"]), float(state["wall"])
+        rundir.open_logs(checkpoint)
+        self.saved_at = self.iteration if checkpoint is not None else None
+        self.start, self.wall, self.ran = time.perf_counter(), self.wall_before, False
+
+    def record(self, it: Iteration, sps: float) -> float | None:
+        """Log one iteration (stop at a non-finite metric); the mean of the last 10 returns."""
+        self.ran = True
+        bad = [k for k, v in it.metrics.items() if not math.isfinite(float(v))]
+        if bad:
+            raise _non_finite(self.trainer, self.rundir, self.iteration + 1, bad, self.saved_at)
+        base = self.timesteps
+        self.timesteps, self.iteration = self.timesteps + it.steps, self.iteration + 1
+        rundir = self.rundir
+        rundir.log_episodes([(base + at, ret, n) for at, ret, n in it.episodes])
+        self.wall = self.wall_before + time.perf_counter() - self.start
+        recent = rundir.episode_returns[-10:]
+        recent_mean = float(np.mean(recent)) if recent else None
+        row = {self.trainer.counter: self.iteration, "timesteps": self.timesteps,
+               "episodes": len(rundir.episode_returns),
+               "ep_return_mean": "" if recent_mean is None else recent_mean,
+               **it.metrics, "sps": sps, "wall_s": self.wall}
+        rundir.log_progress(row, {**it.scalars, "charts/SPS": sps}, self.timesteps)
+        return recent_mean
+
+    def save(self, state: dict[str, Any], final: bool) -> None:
+        self.rundir.save_checkpoint({**state, "iteration": self.iteration, "wall": self.wall},
+                                    self.timesteps, final)
+        self.saved_at = self.iteration
+
+    def finish(self, save_policy: Callable[[Path, dict], None],
+               extra: dict[str, Any]) -> Summary:
+        run = self.run
+        save_policy(self.rundir.path / POLICY, {"env_id": run.env_id, "timesteps": self.timesteps})
+        summary = self.rundir.write_summary({
+            "algo": self.trainer.name, "env_id": run.env_id, "policy": run.policy,
+            "seed": run.seed, "timesteps": self.timesteps, **extra, "wall_time_s": self.wall,
+            "steps_per_second": self.timesteps / self.wall if self.wall > 0 else math.nan})
+        return Summary.from_json(summary)
+
+
 def _run(trainer: Trainer, run: RunSpec, learner: Learner, rundir: RunDir,
          checkpoint: dict | None, progress: Progress | None) -> Summary:
-    iteration, timesteps, wall_before = 0, 0, 0.0
     if checkpoint is None:
         learner.start()
     else:
-        state = checkpoint["state"]
-        learner.load_state_dict(state)
-        # "generation": ES checkpoints written before the trainer contract
-        iteration = int(state["iteration"] if "iteration" in state else state["generation"])
-        timesteps, wall_before = int(checkpoint["timesteps"]), float(state["wall"])
-    rundir.open_logs(checkpoint)
-    saved_at = iteration if checkpoint is not None else None
-    start, wall = time.perf_counter(), wall_before
-
-    def save(final: bool) -> None:
-        rundir.save_checkpoint({**learner.state_dict(), "iteration": iteration, "wall": wall},
-                               timesteps, final)
-
-    ran = False
-    while not learner.done(iteration, timesteps):
-        ran = True
+        learner.load_state_dict(checkpoint["state"])
+    track = _Track(trainer, run, rundir, checkpoint)
+    while not learner.done(track.iteration, track.timesteps):
         it_start = time.perf_counter()
-        it = learner.iterate(iteration)
-        bad = [k for k, v in it.metrics.items() if not math.isfinite(float(v))]
-        if bad:
-            raise _non_finite(trainer, rundir, iteration + 1, bad, saved_at)
-        base, timesteps, iteration = timesteps, timesteps + it.steps, iteration + 1
-        rundir.log_episodes([(base + at, ret, n) for at, ret, n in it.episodes])
-        wall = wall_before + time.perf_counter() - start
+        it = learner.iterate(track.iteration)
         sps = it.steps / (time.perf_counter() - it_start)
-        recent = rundir.episode_returns[-10:]
-        recent_mean = float(np.mean(recent)) if recent else None
-        row = {trainer.counter: iteration, "timesteps": timesteps,
-               "episodes": len(rundir.episode_returns),
-               "ep_return_mean": "" if recent_mean is None else recent_mean,
-               **it.metrics, "sps": sps, "wall_s": wall}
-        rundir.log_progress(row, {**it.scalars, "charts/SPS": sps}, timesteps)
-        done = learner.done(iteration, timesteps)
-        if iteration % run.checkpoint_every == 0 or done:
-            save(final=done)
-            saved_at = iteration
+        recent_mean = track.record(it, sps)
+        done = learner.done(track.iteration, track.timesteps)
+        if track.iteration % run.checkpoint_every == 0 or done:
+            track.save(learner.state_dict(), final=done)
         if progress is not None:
-            progress(ProgressInfo(timesteps, learner.total_timesteps, sps, recent_mean))
-    if not ran:  # resumed from the last checkpoint of a run killed before its summary
-        save(final=True)
-    learner.save_policy(rundir.path / POLICY, {"env_id": run.env_id, "timesteps": timesteps})
-    summary = rundir.write_summary({
-        "algo": trainer.name, "env_id": run.env_id, "policy": run.policy, "seed": run.seed,
-        "timesteps": timesteps, **learner.summary_extra(iteration), "wall_time_s": wall,
-        "steps_per_second": timesteps / wall if wall > 0 else math.nan})
-    return Summary.from_json(summary)
+            progress(ProgressInfo(track.timesteps, learner.total_timesteps, sps, recent_mean))
+    if not track.ran:  # resumed from the last checkpoint of a run killed before its summary
+        track.save(learner.state_dict(), final=True)
+    return track.finish(learner.save_policy, learner.summary_extra(track.iteration))
 
 
 def _non_finite(trainer: Trainer, rundir: RunDir, iteration: int, bad: list[str],

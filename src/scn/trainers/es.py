@@ -171,17 +171,20 @@ class ESLearner:
     generation (``theta_return``) and the final evaluation are logged and not counted.
     """
 
-    def __init__(self, run: RunSpec, cfg: ESConfig):
+    def __init__(self, run: RunSpec, cfg: ESConfig, evaluator=None):
+        """``evaluator``: one to share (``ESSeeds``'), closed by its owner; by default the
+        learner makes (and closes) its own."""
         self.run, self.cfg = run, cfg
         self.total_timesteps = run.total_timesteps
         self.env = make_env(run.env_id)  # validates the env id; plays the probe episodes
+        self._owns_evaluator = evaluator is None
         try:
             self.policy = make_policy(run.policy, "es", self.env.observation_space,
                                       self.env.action_space)
             if self.policy.spec.cnn:
                 raise ScnError(f"ES evaluates populations with the numpy forward, which has no "
                                f"CNN: {self.policy.spec.name} is not available for ES")
-            self.evaluator = make_evaluator(run, cfg)
+            self.evaluator = make_evaluator(run, cfg) if evaluator is None else evaluator
         except BaseException:
             self.env.close()
             raise
@@ -199,12 +202,23 @@ class ESLearner:
         pass
 
     def iterate(self, iteration: int) -> Iteration:
+        tasks = self.plan()
+        return self.update(tasks, [self.evaluator.evaluate(task) for task in tasks])
+
+    def plan(self) -> list[Task]:
+        """The generation's work, one ``Task`` per episode round (draws from the run's rng)."""
         cfg, rng, h = self.cfg, self.rng, self.cfg.population // 2
         noise_seeds = rng.integers(2**31, size=h)
-        played = [self.evaluator.evaluate(Task(
-            self.theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
-            rng.random(cfg.population) < cfg.obs_norm_prob, self.stats.mean, self.stats.var,
-            cfg.obs_clip, cfg.obs_min_var, cfg.action_noise)) for _ in range(cfg.episodes)]
+        return [Task(self.theta, cfg.sigma, noise_seeds, rng.integers(2**31, size=h),
+                     rng.random(cfg.population) < cfg.obs_norm_prob, self.stats.mean,
+                     self.stats.var, cfg.obs_clip, cfg.obs_min_var, cfg.action_noise)
+                for _ in range(cfg.episodes)]
+
+    def update(self, tasks: list[Task], played: list) -> Iteration:
+        """The ES step from the members' results (``MemberResults``) of ``plan()``'s tasks, then
+        the probe episode."""
+        cfg, rng, h = self.cfg, self.rng, self.cfg.population // 2
+        noise_seeds = tasks[0].noise_seeds
         fitness = np.mean([res.returns for res in played], axis=0)
         noise = np.stack([perturbation(s, self.theta.size) for s in noise_seeds])
         grad = mirrored_gradient(noise, fitness[:h], fitness[h:]).astype(np.float32)
@@ -261,11 +275,69 @@ class ESLearner:
 
     def close(self) -> None:
         try:
-            self.evaluator.close()
+            if self._owns_evaluator:
+                self.evaluator.close()
         finally:
             self.env.close()
 
 
+class ESSeeds:
+    """ES's ``MultiLearner`` for JAX-native envs: every seed's generation in one XLA program.
+
+    One ``ESLearner`` per seed keeps its host state (theta, Adam, observation statistics, rng,
+    probe env) and plans and applies its generation exactly as alone; the populations of all
+    active seeds are played in one call of the shared ``JaxEvaluator`` (``evaluate_many``: vmap
+    over the seeds). A seed whose budget is spent sits out (ES budgets end at different
+    generations). Results equal one-by-one runs to float tolerance (tests/unit/test_seeds.py).
+    """
+
+    def __init__(self, runs: list[RunSpec], cfg: ESConfig):
+        if runs[0].backend != "jax":
+            raise ScnError("ES trains seeds as one program on backend 'jax' only")
+        first = ESLearner(runs[0], cfg)
+        self.learners = [first]
+        try:
+            for run in runs[1:]:
+                self.learners.append(ESLearner(run, cfg, evaluator=first.evaluator))
+        except BaseException:
+            self.close()
+            raise
+        self.total_timesteps = first.total_timesteps
+
+    def done(self, index: int, iteration: int, timesteps: int) -> bool:
+        return self.learners[index].done(iteration, timesteps)
+
+    def start(self) -> None:
+        pass
+
+    def iterate(self, iteration: int, active: list[bool]) -> list[Iteration | None]:
+        live = [i for i, a in enumerate(active) if a]
+        tasks = {i: self.learners[i].plan() for i in live}
+        rounds = [self.learners[0].evaluator.evaluate_many([tasks[i][e] for i in live])
+                  for e in range(self.learners[0].cfg.episodes)]
+        out: list[Iteration | None] = [None] * len(self.learners)
+        for k, i in enumerate(live):
+            out[i] = self.learners[i].update(tasks[i], [played[k] for played in rounds])
+        return out
+
+    def state_dict(self, index: int) -> dict[str, Any]:
+        return self.learners[index].state_dict()
+
+    def load_state_dicts(self, states: list[dict[str, Any]]) -> None:
+        for learner, state in zip(self.learners, states, strict=True):
+            learner.load_state_dict(state)
+
+    def save_policy(self, index: int, path: Path, metadata: dict[str, Any]) -> None:
+        self.learners[index].save_policy(path, metadata)
+
+    def summary_extra(self, index: int, iteration: int) -> dict[str, Any]:
+        return self.learners[index].summary_extra(iteration)
+
+    def close(self) -> None:
+        for learner in reversed(self.learners):  # the first, which owns the evaluator, last
+            learner.close()
+
+
 TRAINER = Trainer("es", ESConfig, ESLearner, backends=("gymnasium", "jax"), policy_family="es",
                   description="OpenAI-ES with the paper's sigma 0.1 and learning rate 0.01",
-                  counter="generation")
+                  counter="generation", make_multi_learner=ESSeeds)

@@ -105,13 +105,23 @@ class JaxCollector:
                 1.0), jnp.float32(1e-4)), jnp.zeros(n), jnp.zeros(n), jnp.zeros(n, jnp.int32), key)
 
         self._collect = collect
-        self.carry = jax.jit(init)(seed)
+        self._init = jax.jit(init)
+        self.carry = self._init(seed)
+
+    def init_carry(self, seed: int) -> Carry:
+        """The carry a collector built with ``seed`` starts from (another seed's, for
+        ``ppo.PPOSeeds``)."""
+        return self._init(seed)
+
+    @property
+    def collect_fn(self):
+        """The jitted rollout ``(policy params, carry) -> (carry, Batch, (dones, episode returns,
+        episode lengths) [T, B])``."""
+        return self._collect
 
     @property
     def obs_rms(self) -> RunningMeanStd:
-        m = self.carry.obs_rms
-        return RunningMeanStd(np.asarray(m.mean, np.float64), np.asarray(m.var, np.float64),
-                              float(m.count))
+        return host_obs_rms(self.carry)
 
     def start(self) -> None:
         """The first episodes began at construction (a resumed run loads its carry instead)."""
@@ -121,18 +131,39 @@ class JaxCollector:
 
     def collect(self, pi_params):
         """One iteration's rollout: ``(Batch, [(t, return, length), ...])`` of finished episodes."""
-        self.carry, batch, (dones, ep_ret, ep_len) = self._collect(pi_params, self.carry)
-        dones, ep_ret, ep_len = jax.device_get((dones, ep_ret, ep_len))
-        ts, envs = np.nonzero(dones)
-        return batch, [(int(t), float(ep_ret[t, i]), int(ep_len[t, i])) for t, i in
-                       zip(ts, envs, strict=True)]
+        self.carry, batch, episodes = self._collect(pi_params, self.carry)
+        return batch, finished_episodes(*jax.device_get(episodes))
 
     def state_dict(self) -> dict:
-        return {"carry": serialization.to_state_dict(to_host(self.carry))}
+        return carry_state_dict(self.carry)
 
     def load_state_dict(self, d: dict) -> None:
-        host = serialization.from_state_dict(to_host(self.carry), d["carry"])
-        self.carry = from_host(self.carry, host)
+        self.carry = load_carry(self.carry, d)
+
+
+def finished_episodes(dones: np.ndarray, ep_ret: np.ndarray, ep_len: np.ndarray
+                      ) -> list[tuple[int, float, int]]:
+    """``[(t, return, length), ...]`` of the episodes that ended in a rollout (``[T, B]``)."""
+    ts, envs = np.nonzero(dones)
+    return [(int(t), float(ep_ret[t, i]), int(ep_len[t, i])) for t, i in
+            zip(ts, envs, strict=True)]
+
+
+def host_obs_rms(carry: Carry) -> RunningMeanStd:
+    """The observation statistics of a carry, as float64 numpy (saved with the policy)."""
+    m = carry.obs_rms
+    return RunningMeanStd(np.asarray(m.mean, np.float64), np.asarray(m.var, np.float64),
+                          float(m.count))
+
+
+def carry_state_dict(carry: Carry) -> dict:
+    """A collector's part of the checkpoint."""
+    return {"carry": serialization.to_state_dict(to_host(carry))}
+
+
+def load_carry(template: Carry, d: dict) -> Carry:
+    """Inverse of ``carry_state_dict``, given a carry of the same layout."""
+    return from_host(template, serialization.from_state_dict(to_host(template), d["carry"]))
 
 
 class JaxEvaluator:
@@ -183,8 +214,12 @@ class JaxEvaluator:
             return c[3:]
 
         self._rollout = rollout
+        # several seeds' populations at once: the same rollout, vmapped over a leading seed axis
+        self._rollout_many = jax.jit(jax.vmap(rollout, (0, 0, 0, 0, 0, 0, None, None, None)))
 
-    def evaluate(self, task):
+    @staticmethod
+    def _inputs(task) -> tuple:
+        """The rollout's array arguments for one task."""
         h = len(task.noise_seeds)
         members = np.arange(2 * h)
         thetas = member_thetas(task, members)
@@ -192,13 +227,34 @@ class JaxEvaluator:
         keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
         # each member's noise stream: its episode key folded with its index (as on the host)
         noise_keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray(members, jnp.uint32))
-        ret, length, cnt, s, sq = jax.device_get(self._rollout(
-            jnp.asarray(thetas, jnp.float32), keys, noise_keys, jnp.asarray(task.record_obs),
-            jnp.asarray(task.obs_mean, jnp.float32), jnp.asarray(task.obs_var, jnp.float32),
-            task.obs_clip, task.obs_min_var, task.action_noise))
-        return MemberResults(members, np.asarray(ret, np.float64),
+        return (jnp.asarray(thetas, jnp.float32), keys, noise_keys, jnp.asarray(task.record_obs),
+                jnp.asarray(task.obs_mean, jnp.float32), jnp.asarray(task.obs_var, jnp.float32))
+
+    @staticmethod
+    def _results(task, out) -> MemberResults:
+        ret, length, cnt, s, sq = out
+        return MemberResults(np.arange(task.population), np.asarray(ret, np.float64),
                              np.asarray(length, np.int64), np.asarray(cnt, np.int64),
                              np.asarray(s, np.float64), np.asarray(sq, np.float64))
+
+    def evaluate(self, task):
+        out = jax.device_get(self._rollout(*self._inputs(task), task.obs_clip, task.obs_min_var,
+                                           task.action_noise))
+        return self._results(task, out)
+
+    def evaluate_many(self, tasks: list) -> list[MemberResults]:
+        """``evaluate`` of several tasks (one per seed: same population, clip, variance floor
+        and action noise) as one XLA call."""
+        t0 = tasks[0]
+        if any((t.population, t.obs_clip, t.obs_min_var, t.action_noise)
+               != (t0.population, t0.obs_clip, t0.obs_min_var, t0.action_noise) for t in tasks):
+            raise ValueError("evaluate_many: the tasks must share population and settings")
+        inputs = [self._inputs(t) for t in tasks]
+        stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *inputs)
+        out = jax.device_get(self._rollout_many(*stacked, t0.obs_clip, t0.obs_min_var,
+                                                t0.action_noise))
+        return [self._results(t, jax.tree.map(lambda x, i=i: x[i], out))
+                for i, t in enumerate(tasks)]
 
     def close(self) -> None:
         pass

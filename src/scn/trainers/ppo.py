@@ -411,6 +411,7 @@ class PPOLearner:
                       "critic": critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))}
             return PPOState(params, optimizer.init(params))
 
+        self.init_state = init  # PRNG key -> PPOState
         self.state = init(jax.random.key(run.seed))
         self.update = make_update(policy, critic, cfg, optimizer)
 
@@ -425,13 +426,8 @@ class PPOLearner:
         batch, finished = self.collector.collect(self.state.params["policy"])
         self.state, metrics = self.update(self.state, batch,
                                           epoch_permutations(cfg, self.run.seed, iteration))
-        metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-        lr = cfg.learning_rate * ((1 - iteration / self.num_updates) if cfg.anneal_lr else 1.0)
-        return Iteration(
-            steps=cfg.batch_size,
-            episodes=[((t + 1) * cfg.num_envs, ret, n) for t, ret, n in finished],
-            metrics={"learning_rate": lr, **{k.split("/")[1]: v for k, v in metrics.items()}},
-            scalars={**metrics, "charts/learning_rate": lr})
+        return iteration_record(cfg, self.num_updates, iteration, finished,
+                                jax.device_get(metrics))
 
     def state_dict(self) -> dict[str, Any]:
         return {"ppo": serialization.to_state_dict(self.state), **self.collector.state_dict()}
@@ -452,6 +448,109 @@ class PPOLearner:
         self.collector.close()
 
 
+def iteration_record(cfg: PPOConfig, num_updates: int, iteration: int,
+                     finished: list[tuple[int, float, int]], metrics: dict) -> Iteration:
+    """What one PPO iteration hands to the lifecycle, from its finished episodes (rollout step,
+    return, length) and its update's metrics (host values)."""
+    metrics = {k: float(v) for k, v in metrics.items()}
+    lr = cfg.learning_rate * ((1 - iteration / num_updates) if cfg.anneal_lr else 1.0)
+    return Iteration(
+        steps=cfg.batch_size,
+        episodes=[((t + 1) * cfg.num_envs, ret, n) for t, ret, n in finished],
+        metrics={"learning_rate": lr, **{k.split("/")[1]: v for k, v in metrics.items()}},
+        scalars={**metrics, "charts/learning_rate": lr})
+
+
+def _stack(trees: list) -> Any:
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _take(tree, i: int) -> Any:
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+class PPOSeeds:
+    """PPO's ``MultiLearner`` for JAX-native envs: several seeds of one cell as one program.
+
+    The seeds' trainer states and rollout carries are stacked on a leading axis; an iteration is
+    one jitted call, ``vmap`` over the seeds of rollout + update (the single-seed learner runs
+    them as two calls). Seed ``i`` starts from exactly the state its own ``PPOLearner`` would
+    (``init(seed)``, the collector's carry of ``seed + 1``), uses its own epoch permutations, and
+    its checkpoints have the single-seed layout. Results equal one-by-one runs to float tolerance
+    (XLA compiles the batched program differently: tests/unit/test_seeds.py).
+    """
+
+    def __init__(self, runs: list[RunSpec], cfg: PPOConfig):
+        from scn.trainers.jax_collector import JaxCollector, load_carry
+
+        if runs[0].backend != "jax":
+            raise ScnError("PPO trains seeds as one program on backend 'jax' only")
+        self.runs, self.cfg = runs, cfg
+        self.base = base = PPOLearner(runs[0], cfg)  # validates; its functions serve every seed
+        collector = base.collector
+        assert isinstance(collector, JaxCollector)
+        self._load_carry = load_carry
+        self.policy, self.num_updates = base.policy, base.num_updates
+        self.total_timesteps = base.total_timesteps
+        self.state = _stack([base.state] + [base.init_state(jax.random.key(r.seed))
+                                            for r in runs[1:]])
+        self.carry = _stack([collector.carry] + [collector.init_carry(r.seed + 1)
+                                                 for r in runs[1:]])
+        collect, update = collector.collect_fn, base.update
+
+        def one(state: PPOState, carry, perms):
+            carry, batch, episodes = collect(state.params["policy"], carry)
+            state, metrics = update(state, batch, perms)
+            return state, carry, episodes, metrics
+
+        self._iterate = jax.jit(jax.vmap(one))
+
+    def done(self, index: int, iteration: int, timesteps: int) -> bool:
+        return iteration >= self.num_updates
+
+    def start(self) -> None:
+        pass  # the carries began their first episodes when they were made
+
+    def iterate(self, iteration: int, active: list[bool]) -> list[Iteration | None]:
+        from scn.trainers.jax_collector import finished_episodes
+
+        if not all(active):  # every seed runs num_updates iterations in lock step
+            raise ScnError("PPOSeeds advances all its seeds together")
+        perms = np.stack([epoch_permutations(self.cfg, r.seed, iteration) for r in self.runs])
+        self.state, self.carry, episodes, metrics = self._iterate(self.state, self.carry, perms)
+        (dones, ep_ret, ep_len), metrics = jax.device_get((episodes, metrics))
+        return [iteration_record(self.cfg, self.num_updates, iteration,
+                                 finished_episodes(dones[i], ep_ret[i], ep_len[i]),
+                                 {k: v[i] for k, v in metrics.items()})
+                for i in range(len(self.runs))]
+
+    def state_dict(self, index: int) -> dict[str, Any]:
+        from scn.trainers.jax_collector import carry_state_dict
+
+        return {"ppo": serialization.to_state_dict(_take(self.state, index)),
+                **carry_state_dict(_take(self.carry, index))}
+
+    def load_state_dicts(self, states: list[dict[str, Any]]) -> None:
+        template_state, template_carry = _take(self.state, 0), _take(self.carry, 0)
+        self.state = _stack([restore_layout(template_state, st["ppo"], "the checkpoint")
+                             for st in states])
+        self.carry = _stack([self._load_carry(template_carry, st) for st in states])
+
+    def save_policy(self, index: int, path: Path, metadata: dict[str, Any]) -> None:
+        from scn.trainers.jax_collector import host_obs_rms
+
+        save_policy(path, self.policy, _take(self.state, index).params["policy"],
+                    host_obs_rms(_take(self.carry, index)) if self.cfg.norm_obs else None,
+                    self.cfg.clip_obs, metadata=metadata)
+
+    def summary_extra(self, index: int, iteration: int) -> dict[str, Any]:
+        return {}
+
+    def close(self) -> None:
+        self.base.close()
+
+
 TRAINER = Trainer("ppo", PPOConfig, PPOLearner, backends=("gymnasium", "envpool", "jax"),
                   policy_family="ppo",
-                  description="PPO with OpenAI Baselines ppo2's MuJoCo defaults")
+                  description="PPO with OpenAI Baselines ppo2's MuJoCo defaults",
+                  make_multi_learner=PPOSeeds)

@@ -44,6 +44,23 @@ class Job:
     log: Path
     lock: RunLock
     started: float = field(default_factory=time.time)
+    members: tuple[Job, ...] = ()
+    """Other seeds of the same cell trained in this job's process (``scn train --seeds``, one
+    XLA program for JAX-native envs), same resume flag; each keeps its own path, lock and log
+    (the group's output goes to this job's log)."""
+
+    @property
+    def jobs(self) -> tuple[Job, ...]:
+        """This job and its members, in seed order of submission."""
+        return (self, *self.members)
+
+    def train_args(self) -> list[str]:
+        """The ``scn train`` arguments of the job (of the whole group, if it has members)."""
+        if not self.members:
+            return self.cell.train_args(self.path, self.resume)
+        template = self.path.with_name("seed-{seed}")
+        return self.cell.seeds_train_args([j.cell.seed for j in self.jobs], str(template),
+                                          self.resume)
 
 
 @dataclass(frozen=True)
@@ -96,6 +113,14 @@ def _log_header(log, args: list[str], how: str = "") -> None:
     log.flush()
 
 
+def _point_members_to(job: Job) -> None:
+    """A line in each member's log naming the log the group writes to."""
+    for member in job.members:
+        with open(member.log, "ab") as log:
+            _log_header(log, job.train_args(), f"trained with {job.path.name} (output in "
+                        f"{job.log.name}): ")
+
+
 def run_train_command(args: list[str], log_path: str, die_with_parent: bool = False
                       ) -> tuple[int, str]:
     """Run ``python -m scn.cli ARGS`` with output appended to ``log_path``; (status, error line)."""
@@ -110,6 +135,9 @@ class Executor(ABC):
     """Where the training processes of a sweep run. ``slots``: how many at once."""
 
     slots: int = 1
+    groups_seeds: bool = False
+    """Whether it trains a ``Job`` with ``members`` (several seeds in one process); the
+    scheduler forms such groups only for executors that do."""
 
     @property
     @abstractmethod
@@ -140,6 +168,8 @@ class LocalExecutor(Executor):
     sweep alone leaves no run training unsupervised; the next sweep resumes it.
     """
 
+    groups_seeds = True
+
     def __init__(self, workers: int | None = None):
         _check_workers(workers)
         self.slots = workers if workers is not None else os.cpu_count() or 1
@@ -150,13 +180,14 @@ class LocalExecutor(Executor):
         return len(self._procs)
 
     def submit(self, job: Job) -> None:
-        args = job.cell.train_args(job.path, job.resume)
+        args = job.train_args()
         log = open(job.log, "ab")  # noqa: SIM115 (closed in wait/close)
         _log_header(log, args)
-        # the child inherits the run's lock, which stays held while it trains
+        _point_members_to(job)
+        # the child inherits the runs' locks, which stay held while it trains
         proc = subprocess.Popen(train_command(args, die_with_parent=True), stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                pass_fds=(job.lock.fd,))
+                                pass_fds=tuple(j.lock.fd for j in job.jobs))
         self._procs[proc] = (job, log)
 
     def wait(self) -> tuple[Job, Outcome]:
@@ -246,6 +277,7 @@ class InlineExecutor(Executor):
     """
 
     slots = 1
+    groups_seeds = True
 
     def __init__(self) -> None:
         self._queue: deque[Job] = deque()
@@ -260,13 +292,15 @@ class InlineExecutor(Executor):
     def wait(self) -> tuple[Job, Outcome]:
         if not self._queue:
             raise RuntimeError("no running job")
-        from scn.trainers import train
+        from scn.trainers import train_seeds
 
         job = self._queue.popleft()
+        _point_members_to(job)
         with open(job.log, "ab") as log:
-            _log_header(log, job.cell.train_args(job.path, job.resume), "inline ")
+            _log_header(log, job.train_args(), "inline ")
             try:
-                train(job.cell.run_spec(), job.cell.config, job.path, job.resume)
+                train_seeds([j.cell.run_spec() for j in job.jobs], job.cell.config,
+                            [j.path for j in job.jobs], job.resume)
             except ScnError as e:
                 line = "scn: error: " + str(e).replace("\n", " ")  # as ``scn train`` prints it
                 log.write(f"{line}\n".encode())

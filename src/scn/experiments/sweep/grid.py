@@ -134,6 +134,17 @@ class Cell:
                 args += [flag, repr(value) if isinstance(value, float) else str(value)]
         return args
 
+    def seeds_train_args(self, seeds: list[int], out_template: str, resume: bool) -> list[str]:
+        """``scn train --seeds ...`` arguments that train ``seeds`` of this cell (which differ
+        from it in their seed alone) together, each into ``out_template`` with ``{seed}``."""
+        args = self.train_args(out_template, resume)
+        at = args.index("--seed")
+        return [*args[:at], "--seeds", *map(str, seeds), *args[at + 2:]]
+
+    def seedless(self) -> Cell:
+        """This cell with seed 0: equal for cells that differ in their seed alone."""
+        return replace(self, seed=0)
+
     def to_json(self) -> dict[str, Any]:
         return {"algo": self.algo, "env_id": self.env_id, "policy": self.policy,
                 "seed": self.seed, "total_timesteps": self.total_timesteps,

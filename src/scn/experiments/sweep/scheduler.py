@@ -106,6 +106,35 @@ class Scheduler:
 
     def launch(self, index: int, cell: Cell) -> Job | None:
         """Lock, plan and submit one cell; None when it needs no training (or may not have it)."""
+        job = self.prepare(index, cell)
+        if job is not None:
+            self.submit(job)
+        return job
+
+    def launch_seeds(self, entries: list[tuple[int, Cell]]) -> None:
+        """Lock and plan several seeds of one cell, and submit those that need training as
+        groups (one process each, ``Job.members``): those to start, those to resume."""
+        jobs = [job for job in (self.prepare(i, c) for i, c in entries) if job is not None]
+        for resume in (False, True):
+            group = [job for job in jobs if job.resume == resume]
+            if group:
+                group[0].members = tuple(group[1:])
+                self.submit(group[0])
+
+    def groupable(self, cell: Cell) -> bool:
+        """Whether the seeds of ``cell`` train as one program here (JAX-native env, a trainer
+        with a multi-seed learner, an executor that runs groups)."""
+        return (self.executor.groups_seeds and cell.backend == "jax"
+                and cell.trainer.make_multi_learner is not None)
+
+    def submit(self, job: Job) -> None:
+        for j in job.jobs:
+            self.inflight[j.index] = j  # before submit: its lock is released whatever happens
+        self.executor.submit(job)
+
+    def prepare(self, index: int, cell: Cell) -> Job | None:
+        """Lock and plan one cell: its job, or None when it needs no training (or may not have
+        it; reported)."""
         path = self.root / cell.run_dir
         lock_path = path.with_name(path.name + ".lock")
         lock = RunLock.acquire(lock_path)
@@ -125,14 +154,17 @@ class Scheduler:
                 self.result.failed.append((cell.run_dir, plan.reason))
                 self.report(index, "failed", cell, plan.reason)
             return None
-        job = Job(index, cell, path, plan.action == "resume", path.with_name(path.name + ".log"),
-                  lock)
-        self.inflight[index] = job  # before submit: its lock is released whatever happens
-        self.executor.submit(job)
-        return job
+        return Job(index, cell, path, plan.action == "resume", path.with_name(path.name + ".log"),
+                   lock)
 
     def finish(self, job: Job, outcome: Outcome) -> None:
-        """Count an ended job: done / resumed only if it exited cleanly and wrote its summary."""
+        """Count an ended job (each seed of a group): done / resumed only if it exited cleanly
+        and wrote its summary."""
+        for member in job.members:
+            self.finish_one(member, outcome)
+        self.finish_one(job, outcome)
+
+    def finish_one(self, job: Job, outcome: Outcome) -> None:
         self.inflight.pop(job.index, None)
         job.lock.release()
         wall = time.time() - job.started
@@ -161,7 +193,14 @@ class Scheduler:
         try:
             while self.pending or self.executor.running:
                 while self.pending and self.executor.running < self.executor.slots:
-                    self.launch(*self.pending.popleft())
+                    index, cell = self.pending.popleft()
+                    if not self.groupable(cell):
+                        self.launch(index, cell)
+                        continue
+                    same = [(i, c) for i, c in self.pending if c.seedless() == cell.seedless()]
+                    for entry in same:
+                        self.pending.remove(entry)
+                    self.launch_seeds([(index, cell), *same])
                 if self.executor.running:
                     self.finish(*self.executor.wait())
         finally:
