@@ -123,6 +123,8 @@ REFUSED: list[tuple[list[str], str]] = [
     (train_es("--es.num-workers", "0"), "num_workers must be an integer of at least"),
     # -- train: the run directory
     (train("--out", "{run}"), "already exists"),
+    (train("--seeds", "1", "2"), "--out must contain {seed}"),
+    (train("--seeds", "3", "3"), "--seeds must be distinct"),
     (train("--out", "{file}"), "already exists"),
     (train("--out", "{file}/run"), "a file is in the way"),
     (train("--out", "out/none", "--resume"), "it is not a run directory"),
