@@ -6,7 +6,7 @@ Each row is one real run trained by a sweep with the Ray executor on a local Ray
 files shipped back at every checkpoint exactly as on a cluster without a shared disk (the
 transfer itself is local here: on a cluster add the network time of the bytes shown). Rows: PPO
 on HalfCheetah-v5 (the trainer's defaults: 2048 steps per iteration), ES on Hopper-v5 (population
-60) and PPO on scn/Merge-v0 with the JAX backend and the driving set's settings, each with a
+60) and PPO on scn/Merge-v1 with the JAX backend and the driving set's settings, each with a
 checkpoint every ``--checkpoint-every`` iterations (the sweeps' default, 10). Columns: training
 wall time (``summary.json``), shipments, bytes shipped (archives and output), seconds the node
 spent packing them (on the node, beside the training process) and the driver installing them
@@ -35,7 +35,7 @@ def cells(scale: int, every: int) -> list[tuple[str, Cell]]:
         ("ES Hopper-v5 scn-16, population 60", Cell("es", "Hopper-v5", "scn-16", 1,
                                                     120_000 * scale, ESConfig(population=60),
                                                     every)),
-        ("PPO scn/Merge-v0 (jax) scn-16", Cell("ppo", "scn/Merge-v0", "scn-16", 1,
+        ("PPO scn/Merge-v1 (jax) scn-16", Cell("ppo", "scn/Merge-v1", "scn-16", 1,
                                                256 * 32 * 50 * scale, DRIVING_PPO, every,
                                                backend="jax")),
     ]

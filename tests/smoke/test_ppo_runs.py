@@ -275,7 +275,7 @@ def test_bootstrap_truncation_trains_differently_and_is_refused_on_jax_envs(tmp_
     leaves = [np.concatenate([np.ravel(x) for x in jax.tree.leaves(p)]) for p in params]
     assert not np.array_equal(*leaves)
     with pytest.raises(ScnError, match="bootstrap_truncation needs the final observation"):
-        train(RunSpec("scn/Merge-v0", "scn-16", 1, 2048, backend="jax"),
+        train(RunSpec("scn/Merge-v1", "scn-16", 1, 2048, backend="jax"),
               PPOConfig(num_envs=8, num_steps=256, bootstrap_truncation=True),
               str(tmp_path / "jax"))
     assert not (tmp_path / "jax").exists()
