@@ -155,6 +155,10 @@ class TrainOptions:
     """Policy spec: scn-16, mlp-64, mlp-16, linear, loco-16, scn-32x32, ..."""
     seed: int = 1
     """Seed of every random stream (the paper uses seeds 1..5)."""
+    seeds: tuple[int, ...] = ()
+    """Several seeds of this run instead of --seed, trained together (backend jax: one XLA
+    program per iteration, vmap over the seeds; otherwise one after another), each into its own
+    run directory: --out must then contain {seed}."""
     total_timesteps: int = 2_000_000
     """Training budget in env steps (the paper: 2M)."""
     out: str | None = None
@@ -163,40 +167,50 @@ class TrainOptions:
     """Continue the run in --out from its last checkpoint."""
     backend: Literal["gymnasium", "envpool", "jax"] = "gymnasium"
     """Env backend: gymnasium; envpool (faster C++ envs; resumed runs restart their episodes);
-    jax (JAX-native envs such as scn/Merge-v0, stepped inside XLA by every trainer)."""
+    jax (JAX-native envs such as scn/Merge-v1, stepped inside XLA by every trainer)."""
     checkpoint_every: int = 10
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
     """Show a progress bar."""
 
-    def out_dir(self) -> Path:
+    def out_dir(self, seed: int | None = None) -> Path:
+        seed = self.seed if seed is None else seed
         if self.out is not None:
-            return Path(self.out)
+            return Path(self.out.replace("{seed}", str(seed)))
         from scn.policies.specs import normalize_spec
         from scn.rundir import run_path
 
-        return Path("runs") / run_path(self.env, self.algo, normalize_spec(self.policy), self.seed)
+        return Path("runs") / run_path(self.env, self.algo, normalize_spec(self.policy), seed)
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.policies.specs import normalize_spec
-        from scn.trainers import RunSpec, get_trainer, train
+        from scn.trainers import RunSpec, get_trainer, train_seeds
 
         get_trainer(self.algo)
         refuse_other_trainers(given, (self.algo,), f"--algo {self.algo}")
-        spec = RunSpec(self.env, normalize_spec(self.policy), self.seed, self.total_timesteps,
-                       self.backend, self.checkpoint_every)
-        out = self.out_dir()
-        existed = out.exists()
+        seeds = list(self.seeds) or [self.seed]
+        if len(set(seeds)) != len(seeds):
+            raise ScnError(f"--seeds must be distinct, got {' '.join(map(str, seeds))}")
+        if len(seeds) > 1 and self.out is not None and "{seed}" not in self.out:
+            raise ScnError("--out must contain {seed} when --seeds trains several seeds (each "
+                           "into its own run directory), e.g. --out runs/x/seed-{seed}")
+        specs = [RunSpec(self.env, normalize_spec(self.policy), seed, self.total_timesteps,
+                         self.backend, self.checkpoint_every) for seed in seeds]
+        outs = [self.out_dir(seed) for seed in seeds]
+        existed = [out.exists() for out in outs]
         try:
             with progress_bar(self.progress) as report:
-                s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+                summaries = train_seeds(specs, getattr(self, self.algo), [str(o) for o in outs],
+                                        self.resume, report)
         except BrokenPipeError:
             raise
         except OSError as e:
-            raise ScnError(train_os_error(e, out, existed)) from e
-        print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
-              f"{s.final_reward:.1f}, average episodic reward {s.average_episodic_reward:.1f}, "
-              f"{s.steps_per_second:.0f} steps/s")
+            hit = next((o for o in outs if e.filename and str(o) in str(e.filename)), outs[0])
+            raise ScnError(train_os_error(e, hit, existed[outs.index(hit)])) from e
+        for out, s in zip(outs, summaries, strict=True):
+            print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
+                  f"{s.final_reward:.1f}, average episodic reward "
+                  f"{s.average_episodic_reward:.1f}, {s.steps_per_second:.0f} steps/s")
 
 
 def os_error_parts(e: OSError) -> tuple[str, str]:
@@ -384,8 +398,9 @@ class progress_bar:  # noqa: N801 (used as a context manager)
 
 @dataclass(frozen=True)
 class EvalCmd:
-    """Run a trained policy deterministically (the Gaussian mean), optionally with test-time
-    Gaussian noise on actions or observations, or with one SCN stream alone (SCN-L / SCN-N).
+    """Run a trained policy deterministically (the Gaussian mean), or sampling its action
+    distribution (--stochastic), optionally with test-time Gaussian noise on actions or
+    observations, or with one SCN stream alone (SCN-L / SCN-N).
     """
 
     run_dir: tyro.conf.Positional[str]
@@ -400,6 +415,9 @@ class EvalCmd:
     """SCN stream(s) to run: full, linear (SCN-L) or nonlinear (SCN-N)."""
     seed: int = 0
     """Seed of the evaluation episodes and the noise."""
+    stochastic: bool = False
+    """Sample each action from the policy's distribution (PPO / ACKTR: the Gaussian with its
+    learned std, as in training) instead of taking its mean; ES policies are refused."""
     json: bool = False
     """Print JSON."""
 
@@ -418,17 +436,19 @@ class EvalCmd:
                                f"got {std}")
         policy, config = load_run(self.run_dir)
         res = evaluate(policy, config["env_id"], self.episodes, self.action_noise, self.obs_noise,
-                       self.module, self.seed)
+                       self.module, self.seed, stochastic=self.stochastic)
         out = {"run_dir": self.run_dir, "env_id": config["env_id"], "policy": config["policy"],
-               "module": self.module, "action_noise": self.action_noise,
+               "module": self.module, "stochastic": self.stochastic,
+               "action_noise": self.action_noise,
                "obs_noise": self.obs_noise, "episodes": self.episodes, "mean_return": res.mean,
                "std_return": res.std, "returns": res.returns}
         if self.json:
             print(json.dumps(out, indent=2))
         else:
+            mode = "sampled actions, " if self.stochastic else ""
             print(f"{config['env_id']} {config['policy']} ({self.module}): return "
                   f"{res.mean:.1f} +- {res.std:.1f} over {self.episodes} episodes "
-                  f"(action noise {self.action_noise}, obs noise {self.obs_noise})")
+                  f"({mode}action noise {self.action_noise}, obs noise {self.obs_noise})")
 
 
 # -- sweeps and experiment sets (scn.experiments.sweep / sets) ---------------------------------
@@ -776,7 +796,7 @@ class BenchEnvCmd:
     """
 
     env: str
-    """Env id, e.g. scn/Merge-v0 or HalfCheetah-v5."""
+    """Env id, e.g. scn/Merge-v1 or HalfCheetah-v5."""
     num_envs: int = 1
     """Envs stepped together."""
     steps: int = 1000
@@ -872,7 +892,7 @@ class RenderCmd:
     """Play a trained policy (or random actions) in a driving env and write a GIF or a PNG strip.
 
     scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v0 --random --out FILE.png shows an untrained episode.
+    scn/Merge-v1 --random --out FILE.png shows an untrained episode.
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None

@@ -46,7 +46,7 @@ SWEEP = ["sweep", "--envs", "Pendulum-v1", "--seeds", "1", "--budget", "512",
          "--ppo.num-steps", "256", "--ppo.num-minibatches", "4", "--out", "out/sweep"]
 EXPERIMENT = ["experiment", "run", "scn-vs-mlp", "--envs", "Pendulum-v1", "--seeds", "1",
               "--budget", "4096", "--out", "out/exp"]
-RENDER = ["render", "--env", "scn/Merge-v0", "--random", "--max-steps", "3", "--out",
+RENDER = ["render", "--env", "scn/Merge-v1", "--random", "--max-steps", "3", "--out",
           "out/episode.gif"]
 PARAMS = ["params", "--obs-dim", "3", "--act-dim", "1", "--policy"]
 ACCEPTED = "accepted: mlp-W"
@@ -143,6 +143,8 @@ REFUSED: list[tuple[list[str], str]] = [
     (train_es("--es.num-workers", "0"), "num_workers must be an integer of at least"),
     # -- train: the run directory
     (train("--out", "{run}"), "already exists"),
+    (train("--seeds", "1", "2"), "--out must contain {seed}"),
+    (train("--seeds", "3", "3"), "--seeds must be distinct"),
     (train("--out", "{file}"), "already exists"),
     (train("--out", "{file}/run"), "a file is in the way"),
     (train("--out", "out/none", "--resume"), "it is not a run directory"),
