@@ -89,11 +89,18 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def config_diff(stored: dict, expected: dict) -> list[str]:
-    """``key: A there, B now`` for each differing key of two run configs (version keys aside)."""
+def config_diff(stored: dict, expected: dict, defaults: dict | None = None) -> list[str]:
+    """``key: A there, B now`` for each differing key of two run configs (version keys aside).
+
+    ``defaults``: a config of the same layout with every trainer setting at its default; a key
+    the stored run predates (a setting added later) is then no difference when the expected
+    value is its default, which by convention keeps the earlier behaviour.
+    """
     old, new = _flatten(stored), _flatten(expected)
+    base = _flatten(defaults or {})
     keys = sorted(k for k in set(old) | set(new) if k.split(".")[0] not in _VOLATILE
-                  and old.get(k) != new.get(k))
+                  and old.get(k) != new.get(k)
+                  and not (k not in old and k in base and base[k] == new.get(k)))
     return [f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in keys]
 
 

@@ -434,3 +434,30 @@ def test_inline_executor_trains_a_seed_group(tmp_path, toy_jax):
         assert summary["seed"] == c.seed and summary["timesteps"] == 16
     member_log = (tmp_path / (cells[1].run_dir + ".log")).read_text()
     assert "trained with seed-1 (output in seed-1.log)" in member_log
+
+
+def _predating(root: Path, c: Cell, summary: bool) -> None:
+    """A run directory written before ToyConfig had ``fail_at``: the key is absent."""
+    path = finished_run(root, c, summary=summary)
+    doc = json.loads((path / "config.json").read_text())
+    del doc["toy"]["fail_at"]
+    (path / "config.json").write_text(json.dumps(doc))
+
+
+def test_a_setting_added_since_a_run_matches_at_its_default_only(tmp_path):
+    """A run (or an archived run) that predates a setting is resumed / skipped when the cell
+    leaves that setting at its default, and refused when the cell sets it."""
+    _predating(tmp_path / "runs", toy(1), summary=False)
+    _predating(tmp_path / "archive", toy(2), summary=True)
+    ex = FakeExecutor()
+    result = run_sweep(Sweep("s", (toy(1), toy(2))), tmp_path / "runs", ex, lambda _: None,
+                       archive=tmp_path / "archive")
+    assert [j.resume for j in ex.submitted] == [True] and result.skipped == 1
+    lines = []
+    later = run_sweep(Sweep("s", (toy(1, fail_at=3), toy(2, fail_at=3))), tmp_path / "again",
+                      FakeExecutor(), lines.append, archive=tmp_path / "archive")
+    assert later.skipped == 0  # the archived run did not have fail_at 3
+    _predating(tmp_path / "third", toy(3, fail_at=3), summary=False)
+    third = run_sweep(Sweep("s", (toy(3, fail_at=3),)), tmp_path / "third", FakeExecutor(),
+                      lines.append)
+    assert third.failed and "other settings" in third.failed[0][1]

@@ -186,8 +186,10 @@ def _write_run(target: Path, files: dict[str, bytes]) -> None:
     os.replace(tmp, target)
 
 
-def archived_run(archive: Path, run_dir: str, expected_config: dict) -> Path | None:
-    """The archive's copy of a cell's run, if it is there, finished, with the same settings."""
+def archived_run(archive: Path, run_dir: str, expected_config: dict,
+                 default_config: dict | None = None) -> Path | None:
+    """The archive's copy of a cell's run, if it is there, finished, with the same settings
+    (a setting added since, left at its default, is the same: ``rundir.config_diff``)."""
     path = Path(archive) / run_dir
     if not _finished(path):
         return None
@@ -195,4 +197,4 @@ def archived_run(archive: Path, run_dir: str, expected_config: dict) -> Path | N
         stored = rundir.read_config(path)
     except ScnError:
         return None
-    return None if rundir.config_diff(stored, expected_config) else path
+    return None if rundir.config_diff(stored, expected_config, default_config) else path

@@ -113,6 +113,11 @@ class Cell:
         doc = config_doc(self.trainer, self.run_spec(), self.config)
         return json.loads(json.dumps(doc))  # tuples -> lists, as read back from disk
 
+    def default_config(self) -> dict[str, Any]:
+        """``expected_config`` with every trainer setting at its default (``config_diff``)."""
+        doc = config_doc(self.trainer, self.run_spec(), type(self.config)())
+        return json.loads(json.dumps(doc))
+
     def train_args(self, out: str | Path, resume: bool) -> list[str]:
         """``scn train`` arguments that train this cell into ``out``.
 

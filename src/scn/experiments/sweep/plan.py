@@ -29,7 +29,8 @@ def plan_run(cell: Cell, path: Path) -> Plan:
     """Decide from the directory alone; never changes anything but an empty leftover dir.
 
     A run with a matching ``config.json`` and no summary is resumed (the trainer starts it again
-    from its first step when it has no checkpoint yet).
+    from its first step when it has no checkpoint yet). A setting added after the run was
+    started matches when the cell leaves it at its default.
     """
     if not path.exists():
         return Plan("start")
@@ -48,7 +49,7 @@ def plan_run(cell: Cell, path: Path) -> Plan:
         stored = read_config(path)
     except ScnError as e:
         return Plan("refuse", f"{e}; left as is")
-    diff = config_diff(stored, cell.expected_config())
+    diff = config_diff(stored, cell.expected_config(), cell.default_config())
     if diff:
         return Plan("refuse", "it was started with other settings (" + ", ".join(diff[:3]) +
                     (", ..." if len(diff) > 3 else "") + "); left as is")

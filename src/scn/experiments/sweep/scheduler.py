@@ -140,7 +140,8 @@ class Scheduler:
         it; reported)."""
         path = self.root / cell.run_dir
         if (self.archive is not None and not path.exists()
-                and archived_run(self.archive, cell.run_dir, cell.expected_config())):
+                and archived_run(self.archive, cell.run_dir, cell.expected_config(),
+                                 cell.default_config())):
             self.result.skipped += 1
             self.report(index, "skipped", cell, f"(in the archive {self.archive})")
             return None
