@@ -15,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from scn.policies.conv import conv2d
+
 View = Literal["full", "linear", "nonlinear"]
 VIEWS: tuple[str, ...] = ("full", "linear", "nonlinear")
 HIDDEN_GAIN = float(np.sqrt(2.0))
@@ -150,16 +152,39 @@ def _uniform(low: float, high: float) -> Callable:
     return init
 
 
+class ConvLayer(nn.Module):
+    """A VALID convolution with Flax ``nn.Conv``'s params (``kernel [k, k, C, O]``, ``bias``) and
+    init, computed by ``scn.policies.conv.conv2d`` (GEMMs over patches by default)."""
+
+    features: int
+    kernel_size: int
+    stride: int
+    method: str = "patches"
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        shape = (self.kernel_size, self.kernel_size, x.shape[-1], self.features)
+        kernel = self.param(KERNEL, nn.initializers.orthogonal(HIDDEN_GAIN), shape)
+        bias = self.param(BIAS, nn.initializers.zeros, (self.features,))
+        return conv2d(x, kernel, self.stride, self.method) + bias
+
+
+NATURE_LAYERS = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+"""(features, kernel, stride) of the Nature CNN's convolutions."""
+
+
 class NatureCNN(nn.Module):
     """Nature-DQN conv trunk (Mnih et al. 2015) as in Baselines' ``nature_cnn``, without its fc.
 
     Input: uint8 frames ``[..., 84, 84, 4]`` (``channels_first=False``) or ``[..., 4, 84, 84]``;
     scaled by 1/255. Output: flattened features ``[..., 3136]`` after ReLU convs 32x8x8/4,
     64x4x4/2, 64x3x3/1. Baselines' hidden fc of 512 is the hidden layer of the ``cnn-mlp-512``
-    head, so that every policy head on the trunk is an ordinary spec.
+    head, so that every policy head on the trunk is an ordinary spec. ``method`` is how the
+    convolutions are computed (``scn.policies.conv``; the same params for every method).
     """
 
     channels_first: bool = True
+    method: str = "patches"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -168,9 +193,6 @@ class NatureCNN(nn.Module):
             x = jnp.moveaxis(x, -3, -1)
         lead = x.shape[:-3]
         x = x.reshape((-1, *x.shape[-3:]))
-        for i, (feat, k, s) in enumerate(((32, 8, 4), (64, 4, 2), (64, 3, 1))):
-            conv = nn.Conv(feat, (k, k), (s, s), padding="VALID", name=f"conv_{i}",
-                           kernel_init=nn.initializers.orthogonal(HIDDEN_GAIN),
-                           bias_init=nn.initializers.zeros)
-            x = nn.relu(conv(x))
+        for i, (feat, k, s) in enumerate(NATURE_LAYERS):
+            x = nn.relu(ConvLayer(feat, k, s, self.method, name=f"conv_{i}")(x))
         return x.reshape((*lead, -1))
