@@ -37,6 +37,8 @@ class EnvFamily:
     """Called before each env is made (process-wide settings of the simulator)."""
     wrap: Callable[[gym.Env], gym.Env] | None = None
     """Wrappers every env of the family gets."""
+    check: Callable[[str], None] | None = None
+    """Refuses an id of the family that names nothing (a ScnError with the closest names)."""
 
     def prepare(self, env_id: str) -> None:
         """Import the simulator (or say which extra installs it) and register the ids."""
@@ -70,6 +72,20 @@ def _register_ale() -> None:
     gym.register_envs(importlib.import_module("ale_py"))
 
 
+def _check_atari(env_id: str) -> None:
+    from scn.envs.atari import check_atari_id
+
+    check_atari_id(env_id)
+
+
+def _wrap_atari(env: gym.Env) -> gym.Env:
+    """DeepMind's preprocessing for evaluation (whole games, raw scores); training vector envs
+    add episodic life and reward clipping (``scn.envs.atari``)."""
+    from scn.envs.atari import wrap_deepmind
+
+    return wrap_deepmind(env, training=False)
+
+
 def _register_driving() -> None:
     from scn.envs.jax_envs import register_all
 
@@ -82,6 +98,9 @@ FAMILIES: list[EnvFamily] = [
     EnvFamily("driving", lambda i: i.startswith("scn/"), register=_register_driving),
     EnvFamily("ale", lambda i: i.startswith("ALE/"), module="ale_py", extra="atari",
               register=_register_ale),
+    # the paper's Atari protocol: Baselines' NoFrameskip-v4 games with DeepMind's preprocessing
+    EnvFamily("atari", lambda i: i.endswith("NoFrameskip-v4"), module="ale_py", extra="atari",
+              register=_register_ale, check=_check_atari, wrap=_wrap_atari),
 ]
 
 
@@ -102,6 +121,8 @@ def check_env_id(env_id: str) -> EnvFamily | None:
     family = family_of(env_id)
     if family is not None:
         family.prepare(env_id)
+        if family.check is not None:
+            family.check(env_id)
     if env_id in gym.registry:
         return family
     close = difflib.get_close_matches(env_id, list(gym.registry), n=4, cutoff=0.5)

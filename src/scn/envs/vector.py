@@ -219,6 +219,10 @@ def make_host_envs(env_id: str, num_envs: int, seed: int,
     if num_envs < 1:
         raise ScnError(f"num_envs must be at least 1, got {num_envs}")
     if backend == "gymnasium":
+        from scn.envs.atari import AtariEnvs, is_atari_id
+
+        if is_atari_id(env_id):  # DeepMind's training preprocessing, games as episodes
+            return AtariEnvs(env_id, num_envs, seed)
         return GymnasiumEnvs(env_id, num_envs, seed)
     if backend == "envpool":
         return EnvpoolEnvs(env_id, num_envs, seed)
