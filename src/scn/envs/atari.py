@@ -1,4 +1,4 @@
-"""Atari with DeepMind's preprocessing as OpenAI Baselines ran it early in 2018 (the paper's protocol).
+"""Atari with DeepMind's preprocessing as OpenAI Baselines ran it early in 2018 (paper Table 3).
 
 Baselines' ``ppo2/run_atari.py`` trained on ``VecFrameStack(make_atari_env(id, 8, seed), 4)``:
 ``make_atari`` (``NoopResetEnv(noop_max=30)`` inside ``MaxAndSkipEnv(skip=4)`` on a
@@ -44,7 +44,17 @@ from scn.envs.vector import Episode, HostEnvs
 from scn.errors import ScnError
 
 # the 60 games Gym listed early in 2018 (the paper's Table 3), as Baselines' ids name them
-GAMES: tuple[str, ...] = tuple(["air_raid", "alien", "amidar", "assault", "asterix", "asteroids", "atlantis", "bank_heist", "battle_zone", "beam_rider", "berzerk", "bowling", "boxing", "breakout", "carnival", "centipede", "chopper_command", "crazy_climber", "demon_attack", "double_dunk", "elevator_action", "enduro", "fishing_derby", "freeway", "frostbite", "gopher", "gravitar", "hero", "ice_hockey", "jamesbond", "journey_escape", "kangaroo", "krull", "kung_fu_master", "montezuma_revenge", "ms_pacman", "name_this_game", "phoenix", "pitfall", "pong", "pooyan", "private_eye", "qbert", "riverraid", "road_runner", "robotank", "seaquest", "skiing", "solaris", "space_invaders", "star_gunner", "tennis", "time_pilot", "tutankham", "up_n_down", "venture", "video_pinball", "wizard_of_wor", "yars_revenge", "zaxxon"])
+GAMES: tuple[str, ...] = (
+    "air_raid", "alien", "amidar", "assault", "asterix", "asteroids", "atlantis", "bank_heist",
+    "battle_zone", "beam_rider", "berzerk", "bowling", "boxing", "breakout", "carnival",
+    "centipede", "chopper_command", "crazy_climber", "demon_attack", "double_dunk",
+    "elevator_action", "enduro", "fishing_derby", "freeway", "frostbite", "gopher", "gravitar",
+    "hero", "ice_hockey", "jamesbond", "journey_escape", "kangaroo", "krull", "kung_fu_master",
+    "montezuma_revenge", "ms_pacman", "name_this_game", "phoenix", "pitfall", "pong", "pooyan",
+    "private_eye", "qbert", "riverraid", "road_runner", "robotank", "seaquest", "skiing",
+    "solaris", "space_invaders", "star_gunner", "tennis", "time_pilot", "tutankham",
+    "up_n_down", "venture", "video_pinball", "wizard_of_wor", "yars_revenge", "zaxxon",
+)
 SUFFIX = "NoFrameskip-v4"
 NOOP_MAX, SKIP, SIZE, STACK = 30, 4, 84, 4
 
