@@ -27,6 +27,7 @@ from scn.experiments.sweep import Cell, Evaluation, Sweep, with_overrides
 from scn.policies.specs import parse_spec
 from scn.trainers import get_trainer, trainers
 from scn.trainers.es import ESConfig
+from scn.trainers.ppo import ATARI_PPO as PPO_ATARI_DEFAULTS
 from scn.trainers.ppo import PPOConfig
 
 PAPER_BUDGET = 2_000_000
@@ -64,10 +65,8 @@ PAPER_SIZES: tuple[int, ...] = (64, 32, 16, 8, 4)
 NOISE_LEVELS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.5, 1.0)
 EVAL_EPISODES = 10
 
-# Baselines ppo2's Atari settings (ppo2/run_atari.py of early 2018); no VecNormalize on Atari
-ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
-                      learning_rate=2.5e-4, clip_coef=0.1, ent_coef=0.01, norm_obs=False,
-                      norm_reward=False)
+# Baselines ppo2's Atari settings, clip range annealed too (scn.trainers.ppo.ATARI_PPO)
+ATARI_PPO = PPO_ATARI_DEFAULTS
 
 # ``{algo: {field: value}}``: settings that replace the set's for every run of that trainer
 Overrides = Mapping[str, Mapping[str, Any]] | None

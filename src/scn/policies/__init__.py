@@ -11,7 +11,16 @@ from scn.policies.params import (
     read_policy_file,
     save_policy,
 )
-from scn.policies.policy import ActionSpace, Critic, Policy, make_critic, make_policy
+from scn.policies.policy import (
+    ActionSpace,
+    CnnValueHead,
+    Critic,
+    Policy,
+    make_critic,
+    make_policy,
+    make_value_head,
+    shares_fc,
+)
 from scn.policies.specs import PolicySpec, parse_spec
 
 __all__ = [
@@ -21,6 +30,7 @@ __all__ = [
     "ActionSpace",
     "Affine",
     "Categorical",
+    "CnnValueHead",
     "Critic",
     "DiagGaussian",
     "FlatLayout",
@@ -37,6 +47,7 @@ __all__ = [
     "load_policy",
     "make_critic",
     "make_policy",
+    "make_value_head",
     "numpy_forward",
     "parse_spec",
     "pseudo_scn",
@@ -44,5 +55,6 @@ __all__ = [
     "read_layers",
     "read_policy_file",
     "save_policy",
+    "shares_fc",
     "to_params",
 ]

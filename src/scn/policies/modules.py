@@ -63,11 +63,13 @@ class MLP(nn.Module):
     activation: str = "tanh"
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, return_hidden: bool = False):
+        """``[..., out]``; with ``return_hidden``, ``(out, last hidden activations)``."""
         act = ACTIVATIONS[self.activation]
         for i, width in enumerate(self.hidden):
             x = act(dense(width, HIDDEN_GAIN, hidden_name(i))(x))
-        return dense(self.out_dim, self.out_gain, OUT, use_bias=self.out_bias)(x)
+        out = dense(self.out_dim, self.out_gain, OUT, use_bias=self.out_bias)(x)
+        return (out, x) if return_hidden else out
 
 
 class Linear(nn.Module):

@@ -31,6 +31,7 @@ from scn.policies.modules import (
     Locomotor,
     NatureCNN,
     View,
+    dense,
 )
 from scn.policies.specs import Algo, PolicySpec, parse_spec
 
@@ -91,13 +92,20 @@ class PolicyNet(nn.Module):
     channels_first: bool = True
 
     @nn.compact
-    def __call__(self, obs: jax.Array, t: jax.Array | None = None, view: View = "full"):
+    def __call__(self, obs: jax.Array, t: jax.Array | None = None, view: View = "full",
+                 features: bool = False):
+        """The raw output ``[B, act]``; with ``features`` (CNN specs), ``(out, conv, hidden)``:
+        the trunk's flattened features ``[B, 3136]`` and, for an MLP body, its last hidden
+        layer ``[B, W]`` (else None), which a shared value head reads."""
         spec, x = self.spec, obs
         if spec.cnn:
             x = NatureCNN(self.channels_first, name=TRUNK)(x)
+        conv, hidden = x, None
         # Baselines' Atari fc layer is ReLU; MuJoCo policies are tanh.
         act = "relu" if spec.cnn else "tanh"
-        if spec.kind == "mlp":
+        if spec.kind == "mlp" and features:
+            out, hidden = MLP(spec.hidden, self.out_dim, activation=act, name=BODY)(x, True)
+        elif spec.kind == "mlp":
             out = MLP(spec.hidden, self.out_dim, activation=act, name=BODY)(x)
         elif spec.kind == "linear":
             out = Linear(self.out_dim, name=BODY)(x)
@@ -107,7 +115,7 @@ class PolicyNet(nn.Module):
             out = Locomotor(spec.components, self.out_dim, name=BODY)(x, t, view)
         if self.gaussian:
             self.param(LOG_STD, nn.initializers.zeros, (self.out_dim,))
-        return out
+        return (out, conv, hidden) if features else out
 
 
 @dataclass(frozen=True)
@@ -165,18 +173,28 @@ class Policy:
             raise ScnError("loco policies need t, the time since the episode began")
         return self.net.apply(params, obs, t, view)
 
+    def apply_features(self, params: Params, obs: jax.Array, t: jax.Array | None = None):
+        """CNN specs: ``(raw output [B, act], conv features [B, 3136], MLP hidden or None)`` in
+        one pass of the trunk, for a value head that shares it (``CnnValueHead``)."""
+        if not self.spec.cnn:
+            raise ScnError(f"{self.spec.name} has no conv trunk to share")
+        return self.net.apply(params, obs, t, "full", True)
+
+    def dist_of(self, params: Params, out: jax.Array) -> DiagGaussian | Categorical:
+        """The action distribution of a raw output (``apply``'s or ``apply_features``')."""
+        if self.head == "gaussian":
+            return DiagGaussian(out, self.log_std(params))
+        if self.head == "categorical":
+            return Categorical(out)
+        raise ScnError("ES policies are deterministic: use Policy.act")
+
     def log_std(self, params: Params) -> jax.Array:
         return params["params"][LOG_STD]
 
     def dist(self, params: Params, obs: jax.Array, t: jax.Array | None = None,
              view: View = "full") -> DiagGaussian | Categorical:
         """The action distribution of a stochastic (PPO / ACKTR) policy."""
-        out = self.apply(params, obs, t, view)
-        if self.head == "gaussian":
-            return DiagGaussian(out, self.log_std(params))
-        if self.head == "categorical":
-            return Categorical(out)
-        raise ScnError("ES policies are deterministic: use Policy.act")
+        return self.dist_of(params, self.apply(params, obs, t, view))
 
     def act(self, params: Params, obs: jax.Array, t: jax.Array | None = None,
             view: View = "full") -> jax.Array:
@@ -238,6 +256,41 @@ class Critic(nn.Module):
             x = NatureCNN(self.channels_first, name="trunk")(obs)
             return MLP((512,), 1, VALUE_GAIN, activation="relu", name="head")(x)[..., 0]
         return MLP((64, 64), 1, VALUE_GAIN, name="head")(obs)[..., 0]
+
+
+class CnnValueHead(nn.Module):
+    """The value head on a CNN policy's own trunk (Baselines' ``CnnPolicy`` shares it).
+
+    ``shared_fc``: the policy's MLP body is Baselines' fc 512 (``cnn-mlp-512``), and the value is
+    linear on that hidden layer, exactly ``CnnPolicy``. Otherwise (``cnn-scn-8``, ``cnn-mlp-8``):
+    Baselines' fc 512 (ReLU) of its own on the shared conv features, then the linear value, so
+    every policy's critic has ``CnnPolicy``'s capacity. Output gain 1.0; returns ``[B]``.
+    """
+
+    shared_fc: bool = False
+
+    @nn.compact
+    def __call__(self, conv: jax.Array, hidden: jax.Array | None) -> jax.Array:
+        if self.shared_fc:
+            return dense(1, VALUE_GAIN, "head")(hidden)[..., 0]
+        return MLP((512,), 1, VALUE_GAIN, activation="relu", name="head")(conv)[..., 0]
+
+
+BASELINES_FC = 512
+"""Width of the fc layer of Baselines' ``nature_cnn``."""
+
+
+def shares_fc(spec: PolicySpec) -> bool:
+    """Whether a CNN spec's body is Baselines' own fc 512 (``cnn-mlp-512``), which its value head
+    then reads (see ``CnnValueHead``)."""
+    return spec.cnn and spec.kind == "mlp" and spec.hidden == (BASELINES_FC,)
+
+
+def make_value_head(spec: PolicySpec) -> CnnValueHead:
+    """The value head of a CNN policy on its shared trunk (PPO's Atari critic)."""
+    if not spec.cnn:
+        raise ScnError(f"{spec.name} has no conv trunk: its critic is make_critic's own network")
+    return CnnValueHead(shares_fc(spec))
 
 
 def make_critic(obs_shape: tuple[int, ...]) -> Critic:

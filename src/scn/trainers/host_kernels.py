@@ -256,7 +256,7 @@ class Rollout(NamedTuple):
     (Gaussian samples clipped to the action bounds; the same array for discrete actions).
     """
 
-    obs: np.ndarray  # [T + 1, N, *obs] float32
+    obs: np.ndarray  # [T + 1, N, *obs] float32 (uint8: raw image frames)
     times: np.ndarray  # [T + 1, N] float32
     noise: np.ndarray  # [T, N, act] standard normal, or [T, N, 1] uniform (categorical)
     actions: np.ndarray  # [T, N, act] float32, or [T, N] int32
@@ -265,12 +265,13 @@ class Rollout(NamedTuple):
     dones: np.ndarray  # [T, N] float32
 
     @staticmethod
-    def allocate(policy: Policy, noise: np.ndarray) -> Rollout:
+    def allocate(policy: Policy, noise: np.ndarray, obs_dtype=np.float32) -> Rollout:
+        """Zeroed buffers; ``obs_dtype`` uint8 keeps un-normalised image frames as they come."""
         num_steps, n = noise.shape[:2]
         gaussian = policy.head == "gaussian"
         actions = np.zeros((num_steps, n, policy.action.dim) if gaussian else (num_steps, n),
                            np.float32 if gaussian else np.int32)
-        return Rollout(np.zeros((num_steps + 1, n, *policy.obs_shape), np.float32),
+        return Rollout(np.zeros((num_steps + 1, n, *policy.obs_shape), obs_dtype),
                        np.zeros((num_steps + 1, n), np.float32), noise, actions,
                        np.zeros_like(actions) if gaussian else actions,
                        np.zeros((num_steps, n), np.float32), np.zeros((num_steps, n), np.float32))

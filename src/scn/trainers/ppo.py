@@ -5,9 +5,11 @@ minibatches: one XLA call per iteration), host collection (one compiled call per
 ``scn.trainers.host_kernels``), and the learner that ``scn.trainers.base.train`` drives (logs,
 checkpoints and resume are the shared lifecycle's).
 
-Every policy spec gets the same separate 2x64 tanh critic, so comparisons vary the policy alone.
-Observations and rewards are normalised as Baselines' ``VecNormalize`` does; both running
-statistics are part of the checkpointed trainer state.
+Every vector policy spec gets the same separate 2x64 tanh critic, so comparisons vary the policy
+alone. CNN specs (Atari) share the policy's Nature-CNN trunk with the value head, as Baselines'
+``CnnPolicy`` does (``scn.policies.CnnValueHead``): one trunk pass gives both, and both losses
+train it. Observations and rewards are normalised as Baselines' ``VecNormalize`` does (off on
+Atari); both running statistics are part of the checkpointed trainer state.
 """
 
 from __future__ import annotations
@@ -25,7 +27,14 @@ from flax import serialization
 
 from scn.envs.vector import HostEnvs, make_host_envs
 from scn.errors import ScnError
-from scn.policies import Policy, make_critic, make_policy, numpy_forward, save_policy
+from scn.policies import (
+    Policy,
+    make_critic,
+    make_policy,
+    make_value_head,
+    numpy_forward,
+    save_policy,
+)
 from scn.running_stats import RunningMeanStd
 from scn.trainers.base import Iteration, RunSpec, Trainer, check_fields
 from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
@@ -65,6 +74,9 @@ class PPOConfig:
     """GAE lambda."""
     clip_coef: float = 0.2
     """Surrogate clipping range (also the value clipping range, as in ppo2)."""
+    anneal_clip: bool = False
+    """Anneal the clipping range linearly to 0 over the run, as the step size (Baselines' Atari
+    ``cliprange=lambda f: f * 0.1``); constant per iteration."""
     clip_vloss: bool = True
     """Clip the value loss around the old value predictions."""
     ent_coef: float = 0.0
@@ -106,27 +118,56 @@ class PPOConfig:
                            f"num_envs x num_steps ({self.batch_size})")
 
 
+# Baselines ppo2's Atari settings (ppo2/run_atari.py of early 2018: 8 envs x 128 steps, 4
+# minibatches x 4 epochs, lr 2.5e-4 and clip range 0.1 both annealed to 0, entropy 0.01); no
+# VecNormalize on Atari. ``scn train`` starts from these on an Atari env.
+ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
+                      learning_rate=2.5e-4, clip_coef=0.1, anneal_clip=True, ent_coef=0.01,
+                      norm_obs=False, norm_reward=False)
+
+
 class PPOState(NamedTuple):
     params: dict  # {"policy": ..., "critic": ...}
     opt_state: Any
 
 
 # -- loss and update (pure, jitted) ------------------------------------------------------------
-def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
-    """Clipped surrogate + clipped value loss - entropy bonus, Baselines ppo2 (paper eq. 7)."""
-    dist = policy.dist(params["policy"], mb["obs"], mb["times"])
+def shared_forward(params: dict, obs: jax.Array, times: jax.Array, policy: Policy, critic):
+    """CNN specs: ``(action distribution, value)`` from one pass of the shared trunk."""
+    out, conv, hidden = policy.apply_features(params["policy"], obs, times)
+    return policy.dist_of(params["policy"], out), critic.apply(params["critic"], conv, hidden)
+
+
+def value_of(params: dict, obs: jax.Array, policy: Policy, critic) -> jax.Array:
+    """The critic's value of ``obs`` (on the shared trunk for CNN specs)."""
+    if policy.spec.cnn:
+        return shared_forward(params, obs, jnp.zeros(obs.shape[:-3]), policy, critic)[1]
+    return critic.apply(params["critic"], obs)
+
+
+def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig,
+             clip_coef: jax.Array | float | None = None):
+    """Clipped surrogate + clipped value loss - entropy bonus, Baselines ppo2 (paper eq. 7).
+
+    ``clip_coef``: this iteration's clipping range (``anneal_clip``); None: ``cfg.clip_coef``.
+    """
+    clip = cfg.clip_coef if clip_coef is None else clip_coef
+    if policy.spec.cnn:
+        dist, value = shared_forward(params, mb["obs"], mb["times"], policy, critic)
+    else:
+        dist = policy.dist(params["policy"], mb["obs"], mb["times"])
     logp = dist.log_prob(mb["actions"])
     log_ratio = logp - mb["logp"]
     ratio = jnp.exp(log_ratio)
     adv = mb["advantages"]
     if cfg.norm_adv:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    pg_loss = jnp.maximum(-adv * ratio,
-                          -adv * jnp.clip(ratio, 1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-    value = critic.apply(params["critic"], mb["obs"])
+    pg_loss = jnp.maximum(-adv * ratio, -adv * jnp.clip(ratio, 1 - clip, 1 + clip)).mean()
+    if not policy.spec.cnn:
+        value = critic.apply(params["critic"], mb["obs"])
     v_loss = (value - mb["returns"]) ** 2
     if cfg.clip_vloss:
-        clipped = mb["values"] + jnp.clip(value - mb["values"], -cfg.clip_coef, cfg.clip_coef)
+        clipped = mb["values"] + jnp.clip(value - mb["values"], -clip, clip)
         v_loss = jnp.maximum(v_loss, (clipped - mb["returns"]) ** 2)
     v_loss = 0.5 * v_loss.mean()
     entropy = dist.entropy().mean()
@@ -136,7 +177,7 @@ def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig):
         "losses/value_loss": v_loss,
         "losses/entropy": entropy,
         "losses/approx_kl": ((ratio - 1) - log_ratio).mean(),
-        "losses/clipfrac": (jnp.abs(ratio - 1) > cfg.clip_coef).mean(),
+        "losses/clipfrac": (jnp.abs(ratio - 1) > clip).mean(),
         "losses/loss": loss,
     }
     return loss, metrics
@@ -167,32 +208,38 @@ def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
 
 def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
     """The whole PPO update of one iteration as one jitted function
-    ``(state, batch, permutations) -> (state, metrics)``, ``permutations`` from
-    ``epoch_permutations``."""
+    ``(state, batch, permutations[, clip_coef]) -> (state, metrics)``, ``permutations`` from
+    ``epoch_permutations``, ``clip_coef`` this iteration's clipping range (``anneal_clip``)."""
     mb_size = cfg.batch_size // cfg.num_minibatches
     grad_fn = jax.grad(ppo_loss, has_aux=True)
 
-    def minibatch_step(carry, mb):
+    def minibatch_step(carry, mb, clip):
         params, opt_state = carry
-        grads, metrics = grad_fn(params, mb, policy, critic, cfg)
+        grads, metrics = grad_fn(params, mb, policy, critic, cfg, clip)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), metrics
 
-    def epoch(carry, perm, data):
+    def epoch(carry, perm, data, clip):
         mbs = jax.tree.map(lambda x: x[perm].reshape(cfg.num_minibatches, mb_size, *x.shape[1:]),
                            data)
-        return jax.lax.scan(minibatch_step, carry, mbs)
+        return jax.lax.scan(lambda c, mb: minibatch_step(c, mb, clip), carry, mbs)
 
     @jax.jit
-    def update(state: PPOState, batch: Batch, permutations: jax.Array):
+    def update(state: PPOState, batch: Batch, permutations: jax.Array,
+               clip_coef: jax.Array | None = None):
         pi_params, v_params = state.params["policy"], state.params["critic"]
-        values = critic.apply(v_params, batch.obs)
-        last_value = critic.apply(v_params, batch.last_obs)
-        logp = policy.dist(pi_params, batch.obs, batch.times).log_prob(batch.actions)
+        if policy.spec.cnn:  # one trunk pass for the log-probs and the values
+            dist, values = shared_forward(state.params, batch.obs, batch.times, policy, critic)
+            logp = dist.log_prob(batch.actions)
+        else:
+            values = critic.apply(v_params, batch.obs)
+        last_value = value_of(state.params, batch.last_obs, policy, critic)
+        if not policy.spec.cnn:
+            logp = policy.dist(pi_params, batch.obs, batch.times).log_prob(batch.actions)
         rewards = batch.rewards
         if batch.final_obs is not None:  # bootstrap_truncation: r_t += gamma V(s_final)
-            rewards = rewards + cfg.gamma * batch.truncated * critic.apply(v_params,
-                                                                           batch.final_obs)
+            rewards = rewards + cfg.gamma * batch.truncated * value_of(
+                state.params, batch.final_obs, policy, critic)
         advantages, returns = gae(rewards, values, batch.dones, last_value, cfg.gamma,
                                   cfg.gae_lambda)
         flat = lambda x: x.reshape(cfg.batch_size, *x.shape[2:])  # noqa: E731
@@ -200,7 +247,8 @@ def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.Gradien
                 "actions": flat(batch.actions), "logp": flat(logp), "values": flat(values),
                 "advantages": flat(advantages), "returns": flat(returns)}
         (params, opt_state), metrics = jax.lax.scan(
-            lambda c, perm: epoch(c, perm, data), (state.params, state.opt_state), permutations)
+            lambda c, perm: epoch(c, perm, data, clip_coef), (state.params, state.opt_state),
+            permutations)
         metrics = jax.tree.map(jnp.mean, metrics)
         metrics["losses/explained_variance"] = explained_variance(values, returns)
         return PPOState(params, opt_state), metrics
@@ -227,6 +275,8 @@ class HostAgent:
         self.high = np.asarray(policy.action.high if box else (), np.float32)
         self._gaussian = policy.head == "gaussian"
         self._fused = self._gaussian and not policy.spec.cnn  # one host_step call per step
+        # frames stay uint8 (a quarter of float32's bytes) where they are not normalised
+        self.obs_dtype = np.uint8 if policy.spec.cnn and not cfg.norm_obs else np.float32
         self._settings = host_settings(cfg.gamma, cfg.clip_obs, cfg.clip_reward, cfg.norm_obs,
                                        cfg.norm_reward)
 
@@ -255,7 +305,7 @@ class HostAgent:
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """``observe`` without adding ``obs`` to the statistics (a resumed run's first obs)."""
         if not self.cfg.norm_obs:
-            return obs.astype(np.float32)
+            return obs.astype(self.obs_dtype)
         return self._obs_stats.normalize(obs, self.cfg.clip_obs)
 
     def draw_noise(self, num_steps: int, num_envs: int) -> np.ndarray:
@@ -313,7 +363,8 @@ class HostAgent:
 
 def collect(envs: HostEnvs, agent: HostAgent, obs_n: np.ndarray, num_steps: int):
     """Run ``num_steps`` steps of every env: ``(batch, next obs_n, [(t, episode), ...])``."""
-    r = Rollout.allocate(agent.policy, agent.draw_noise(num_steps, envs.num_envs))
+    r = Rollout.allocate(agent.policy, agent.draw_noise(num_steps, envs.num_envs),
+                         agent.obs_dtype)
     r.obs[0] = obs_n
     needs_time = agent.policy.needs_time  # only the Locomotor Net reads t
     if needs_time:
@@ -421,7 +472,8 @@ class PPOLearner:
                            "steps): raise total_timesteps or lower num_steps")
         self.run, self.cfg = run, cfg
         self.collector, self.policy = make_collector(run, cfg)
-        critic = make_critic(self.policy.obs_shape)
+        cnn = self.policy.spec.cnn
+        critic = make_value_head(self.policy.spec) if cnn else make_critic(self.policy.obs_shape)
         self.num_updates = max(1, run.total_timesteps // cfg.batch_size)
         self.total_timesteps = self.num_updates * cfg.batch_size
         optimizer = make_optimizer(cfg, self.num_updates)
@@ -430,8 +482,14 @@ class PPOLearner:
         @jax.jit  # one compilation instead of one per initializer and eager op
         def init(key):
             key_policy, key_critic = jax.random.split(key)
-            params = {"policy": policy.init(key_policy),
-                      "critic": critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))}
+            pi_params = policy.init(key_policy)
+            if cnn:  # the value head reads the trunk's features
+                _, conv, hidden = policy.apply_features(
+                    pi_params, jnp.zeros((1, *policy.obs_shape), jnp.uint8))
+                v_params = critic.init(key_critic, conv, hidden)
+            else:
+                v_params = critic.init(key_critic, jnp.zeros((1, *policy.obs_shape)))
+            params = {"policy": pi_params, "critic": v_params}
             return PPOState(params, optimizer.init(params))
 
         self.state = init(jax.random.key(run.seed))
@@ -446,15 +504,25 @@ class PPOLearner:
     def iterate(self, iteration: int) -> Iteration:
         cfg = self.cfg
         batch, finished = self.collector.collect(self.state.params["policy"])
-        self.state, metrics = self.update(self.state, batch,
-                                          epoch_permutations(cfg, self.run.seed, iteration))
+        frac = 1 - iteration / self.num_updates  # Baselines' f, 1 at the first iteration
+        extra = {}
+        if cfg.anneal_clip:
+            extra["clip_coef"] = cfg.clip_coef * frac
+            self.state, metrics = self.update(
+                self.state, batch, epoch_permutations(cfg, self.run.seed, iteration),
+                np.float32(extra["clip_coef"]))
+        else:
+            self.state, metrics = self.update(self.state, batch,
+                                              epoch_permutations(cfg, self.run.seed, iteration))
         metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-        lr = cfg.learning_rate * ((1 - iteration / self.num_updates) if cfg.anneal_lr else 1.0)
+        lr = cfg.learning_rate * (frac if cfg.anneal_lr else 1.0)
         return Iteration(
             steps=cfg.batch_size,
             episodes=[((t + 1) * cfg.num_envs, ret, n) for t, ret, n in finished],
-            metrics={"learning_rate": lr, **{k.split("/")[1]: v for k, v in metrics.items()}},
-            scalars={**metrics, "charts/learning_rate": lr})
+            metrics={"learning_rate": lr, **extra,
+                     **{k.split("/")[1]: v for k, v in metrics.items()}},
+            scalars={**metrics, "charts/learning_rate": lr,
+                     **{f"charts/{k}": v for k, v in extra.items()}})
 
     def state_dict(self) -> dict[str, Any]:
         return {"ppo": serialization.to_state_dict(self.state), **self.collector.state_dict()}
