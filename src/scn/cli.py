@@ -185,11 +185,20 @@ class TrainOptions:
         refuse_other_trainers(given, (self.algo,), f"--algo {self.algo}")
         spec = RunSpec(self.env, normalize_spec(self.policy), self.seed, self.total_timesteps,
                        self.backend, self.checkpoint_every)
+        config = getattr(self, self.algo)
+        if self.algo == "ppo" and self.env.endswith("NoFrameskip-v4"):
+            # an Atari game: Baselines' Atari settings, with the --ppo.* flags given on top
+            import dataclasses
+
+            from scn.trainers.ppo import ATARI_PPO
+
+            config = dataclasses.replace(ATARI_PPO, **{f: getattr(config, f)
+                                                       for f in (given or {}).get("ppo", ())})
         out = self.out_dir()
         existed = out.exists()
         try:
             with progress_bar(self.progress) as report:
-                s = train(spec, getattr(self, self.algo), str(out), self.resume, report)
+                s = train(spec, config, str(out), self.resume, report)
         except BrokenPipeError:
             raise
         except OSError as e:
@@ -597,6 +606,8 @@ class ExperimentRunOptions:
     """Trainers to keep, e.g. --algos ppo (default: the set's)."""
     sizes: tuple[str, ...] | None = None
     """scn-vs-mlp: hidden sizes to sweep, e.g. --sizes 64,32,16,8,4 (Table 1)."""
+    policies: tuple[str, ...] | None = None
+    """atari: policy specs to add to SCN-8, MLP-512 and MLP-8, e.g. --policies scn-4."""
     executor: Literal["local", "ray", "inline"] = "local"
     """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster);
     inline: one run at a time in this process (debugging)."""
@@ -627,7 +638,7 @@ class ExperimentRunOptions:
         sweep = experiment.sweep(
             self.preset, budget=self.budget, seeds=_int_list(self.seeds, "--seeds"),
             envs=_str_list(self.envs), algos=_str_list(self.algos),
-            sizes=_int_list(self.sizes, "--sizes"),
+            sizes=_int_list(self.sizes, "--sizes"), policies=_str_list(self.policies),
             overrides=explicit_overrides(self, given) or None,
             checkpoint_every=self.checkpoint_every)
         check_budgets(sweep.cells)
@@ -709,6 +720,9 @@ class ReportCmd:
     """A runs directory, e.g. runs/scn-vs-mlp."""
     out: str | None = None
     """Output directory (default RUNS_DIR/report)."""
+    atari_tolerance: float = 0.05
+    """Atari Table 3: SCN-8 wins a game when it scores at least MLP-512 minus this fraction of
+    the game's human - random gap ("similar counts as an SCN win"; docs/results.md says why)."""
     reference: str | None = None
     """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
 
@@ -725,7 +739,7 @@ class ReportCmd:
         with os_errors_in(f"writing the report to {out}"):
             path = write_report(Path(self.runs_dir), out, require_runs=True,
                                 reference=None if self.reference is None else
-                                Path(self.reference))
+                                Path(self.reference), atari_tolerance=self.atari_tolerance)
         print(f"report: {path}")
 
 
@@ -831,14 +845,15 @@ class BenchCmd:
 
 @dataclass(frozen=True)
 class RenderCmd:
-    """Play a trained policy (or random actions) in a driving env and write a GIF or a PNG strip.
+    """Play a trained policy (or random actions) in a driving env or an Atari game and write a
+    GIF or a PNG strip.
 
     scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v0 --random --out FILE.png shows an untrained episode.
+    scn/Merge-v0 --random --out FILE.png shows an untrained episode (Atari: one whole game).
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
-    """A finished run directory of a driving env."""
+    """A finished run directory of a driving env or an Atari game."""
     out: str = "episode.gif"
     """Output file: .gif (animation, 10 frames/s) or .png (a strip of frames)."""
     env: str | None = None

@@ -1,4 +1,5 @@
-"""Play one driving episode with a trained policy or random actions and save it (``scn render``)."""
+"""Play one driving episode or Atari game with a trained policy or random actions and save it
+(``scn render``)."""
 
 from __future__ import annotations
 
@@ -33,9 +34,13 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
         env_id = env_id or config["env_id"]
     if env_id is None:
         raise ScnError("random actions need an env id (scn render --env ENV_ID --random)")
+    from scn.envs.atari import is_atari_id
+
+    if is_atari_id(env_id):
+        return render_atari(out, policy, env_id, seed, max_steps)
     if not is_jax_env(env_id):
-        raise ScnError(f"scn render draws the driving envs ({', '.join(jax_env_ids())}), "
-                       f"not {env_id}")
+        raise ScnError(f"scn render draws the driving envs ({', '.join(jax_env_ids())}) and "
+                       f"Atari games (e.g. BreakoutNoFrameskip-v4), not {env_id}")
     if max_steps is not None and max_steps < 1:
         raise ScnError(f"max_steps must be at least 1, got {max_steps}")
     env = make_jax_env(env_id)
@@ -63,3 +68,34 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
     out.parent.mkdir(parents=True, exist_ok=True)
     save_animation(frames, out)
     return {"steps": len(frames) - 1, "return": total, "outcome": outcome}
+
+
+def render_atari(out: Path, policy: Any, env_id: str, seed: int,
+                 max_steps: int | None) -> dict[str, Any]:
+    """One whole game (all lives, raw score) of the evaluation stack, every agent step's screen
+    (the emulator's 210x160 RGB frame, shown at 15 frames/s: every 4th frame of 60)."""
+    from PIL import Image
+
+    from scn.envs.atari import make_atari
+    from scn.envs.driving.render import save_animation
+
+    if max_steps is not None and max_steps < 1:
+        raise ScnError(f"max_steps must be at least 1, got {max_steps}")
+    env = make_atari(env_id, training=False, render_mode="rgb_array")
+    rng = np.random.default_rng(seed)
+    try:
+        obs, _ = env.reset(seed=seed)
+        frames, total, outcome, steps = [Image.fromarray(env.render())], 0.0, "stopped", 0
+        while max_steps is None or steps < max_steps:
+            action = int(rng.integers(env.action_space.n)) if policy is None else \
+                int(policy.act(obs))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, steps = total + float(reward), steps + 1
+            frames.append(Image.fromarray(env.render()))
+            if terminated or truncated:
+                outcome = "game over" if terminated else "time limit"
+                break
+    finally:
+        env.close()
+    save_animation(frames, out, fps=15.0)
+    return {"steps": steps, "return": total, "outcome": outcome}

@@ -117,6 +117,11 @@ def test_locomotor_driving_atari_grids():
     cfg = atari.cells[0].config
     assert (cfg.num_envs, cfg.num_steps, cfg.learning_rate, cfg.ent_coef) == (4, 128, 2.5e-4,
                                                                               0.01)
+    assert cfg.anneal_clip and cfg.clip_coef == 0.1 and not cfg.norm_obs
+    assert len(dims(atari)["env_id"]) == 60 and "PongNoFrameskip-v4" in dims(atari)["env_id"]
+    more = sets.atari(envs=("PongNoFrameskip-v4",), seeds=(0,), policies=("scn-4",))
+    assert [c.policy for c in more.cells] == ["cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8",
+                                              "cnn-scn-4"]
 
 
 def test_config_overrides_per_trainer():

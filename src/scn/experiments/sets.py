@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from scn.envs.atari import GAMES, game_id
 from scn.errors import ScnError
 from scn.experiments.sweep import Cell, Evaluation, Sweep, with_overrides
 from scn.policies.specs import parse_spec
@@ -55,9 +56,10 @@ DRIVING_PPO = PPOConfig(num_envs=256, num_steps=32, num_minibatches=4, update_ep
 # noisy. Seed-2 evaluations with 60 / 120 members: merge SCN-16 9 / 134, left turn SCN-16
 # 47 / 71, MLP-64 37 / 50 (30 members: merge -48).
 DRIVING_ES = ESConfig(population=120)
-# the PPO paper's classic games; the paper shows six (unnamed) of its 60 games in Figure 9
-ATARI_ENVS: tuple[str, ...] = ("ALE/Pong-v5", "ALE/Breakout-v5", "ALE/BeamRider-v5",
-                               "ALE/Enduro-v5", "ALE/Qbert-v5", "ALE/SpaceInvaders-v5")
+# the paper's Table 3: the 60 games Gym listed early in 2018, Baselines' NoFrameskip-v4 ids
+ATARI_ENVS: tuple[str, ...] = tuple(game_id(g) for g in GAMES)
+# SCN-8 vs Baselines' CnnPolicy (MLP-512), and the ablation MLP-8, all on the Nature-CNN trunk
+ATARI_POLICIES: tuple[str, ...] = ("cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8")
 ATARI_BUDGET = 10_000_000
 ATARI_SEEDS: tuple[int, ...] = (0, 1, 2)
 PAPER_SIZES: tuple[int, ...] = (64, 32, 16, 8, 4)
@@ -271,17 +273,25 @@ def driving(budget: int = PAPER_BUDGET, seeds: Sequence[int] = PAPER_SEEDS,
 
 def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
           envs: Sequence[str] = ATARI_ENVS, algos: Sequence[str] = ("ppo",),
-          overrides: Overrides = None, checkpoint_every: int = 10) -> Sweep:
+          policies: Sequence[str] = (), overrides: Overrides = None,
+          checkpoint_every: int = 10) -> Sweep:
     """SCN-8 vs MLP-512 (and the ablation MLP-8) on Nature-CNN features, PPO (paper set 7).
 
-    Reproduces Table 3 (games won by SCN-8 vs MLP-512) and Figure 9 (SCN-8, MLP-512, MLP-8) on
-    six games, with the paper's Atari protocol: 10M steps (40M frames), seeds 0, 1, 2, and
-    Baselines ppo2's Atari settings (8 envs x 128 steps, 4 minibatches, 4 epochs, lr 2.5e-4,
-    clip 0.1, entropy 0.01). Needs the ``atari`` extra (ale-py).
+    Reproduces Table 3 (games won by SCN-8 vs MLP-512 on final and on average reward) and the
+    per-game learning curves (Figure 9 shows six of them) with the paper's Atari protocol: the 60
+    ``NoFrameskip-v4`` games with DeepMind's preprocessing (``scn.envs.atari``), 10M steps (40M
+    frames) per run, seeds 0, 1, 2, and Baselines ppo2's Atari settings (``ATARI_PPO``: 8 envs x
+    128 steps, 4 minibatches x 4 epochs, lr 2.5e-4 and clip 0.1 annealed, entropy 0.01), the
+    value head on the policy's own trunk. ``policies`` adds specs (``scn-4``: the paper's SCN-4;
+    a spec without ``cnn-`` gets the trunk). Needs the ``atari`` extra (ale-py).
     """
     check_grid_options(budget, seeds, envs, algos, "atari", ("ppo",))
-    cells = grid(algos, envs, ("cnn-scn-8", "cnn-mlp-512", "cnn-mlp-8"), seeds, budget,
-                 overrides, checkpoint_every, bases={"ppo": ATARI_PPO})
+    extra = [p.strip().lower() for p in policies]
+    extra = [p if p.startswith("cnn-") else f"cnn-{p}" for p in extra]
+    for p in extra:
+        parse_spec(p, "ppo")  # a malformed spec is refused before anything runs
+    cells = grid(algos, envs, _unique([*ATARI_POLICIES, *extra]), seeds, budget, overrides,
+                 checkpoint_every, bases={"ppo": ATARI_PPO})
     return Sweep("atari", cells, (), "SCN-8 vs MLP-512 on Atari with PPO (paper set 7)")
 
 
@@ -338,7 +348,7 @@ EXPERIMENTS: Mapping[str, ExperimentSet] = MappingProxyType({s.name: s for s in 
                   needs="scn's urban driving envs (scn.envs.driving: scn/UnprotectedLeftTurn-v0, "
                         "scn/Merge-v0)"),
     ExperimentSet("atari", atari,
-                  "set 7: SCN-8 vs MLP-512 (+ MLP-8) on Atari with PPO (Table 3, Fig. 9)",
+                  "set 7: SCN-8 vs MLP-512 (+ MLP-8) on 60 Atari games with PPO (Table 3, Fig. 9)",
                   needs="the Atari extra: pip install 'scn[atari]'"),
 )})
 

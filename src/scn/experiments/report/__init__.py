@@ -27,7 +27,7 @@ from pathlib import Path
 
 from scn.errors import ScnError, require
 from scn.experiments import metrics
-from scn.experiments.report import figures, markdown
+from scn.experiments.report import atari, figures, markdown
 from scn.experiments.report.aggregates import aggregate_rows
 from scn.experiments.report.load import Eval, Inventory, Run, load_inventory
 from scn.experiments.report.params import param_counts
@@ -61,7 +61,8 @@ __all__ = [
 _OUTPUTS = re.compile(r"(report\.md|training\.csv|reference\.csv|scn_vs_mlp\.csv|"
                       r"curves_[\w.-]+\.(png|csv)|"
                       r"robustness\.(csv|png)|ablation\.(csv|png)|learned_structure\.csv|"
-                      r"aggregates\.csv)")
+                      r"aggregates\.csv|atari_(table3|games|aggregates|curves)\.csv|"
+                      r"atari_curves\.png)")
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ class _Data:
     seed: int
     reference: list[TrainingRow]  # the same cells in a results archive (``write_report``)
     reference_dir: Path | None
+    atari_tolerance: float = atari.DEFAULT_TOLERANCE  # Table 3's "similar" (report.atari)
 
 
 _Plot = Callable[[list, figures.Colours, Path], None]  # rows, colours, PNG path
@@ -127,6 +129,21 @@ def _reference(data: _Data) -> _Section | None:
                     [_Table("reference", data.reference)])
 
 
+def _atari(data: _Data) -> _Section | None:
+    """Table 3, the per-game curve grid and the human-normalised aggregates (Atari runs)."""
+    if not atari.has_atari(data.inv):
+        return None
+    games = atari.game_rows(data.training, data.atari_tolerance)
+    table = atari.table3_rows(games)
+    aggregates = atari.aggregate_rows(data.inv.finished(), data.reps, data.seed)
+    curves = [r for r in curve_rows(data.inv, "ppo") if atari.is_atari(r.env_id)]
+    tables = [_Table(name, rows, plot) for name, rows, plot in (
+        ("atari_table3", table, None), ("atari_games", games, None),
+        ("atari_aggregates", aggregates, None), ("atari_curves", curves, atari.plot_grid))
+        if rows]
+    return _Section(atari.section(table, games, aggregates, bool(curves)), tables)
+
+
 # report.md's sections 1 to 7, in order; section 8 (what was left out) is always there
 _SECTIONS: tuple[_Builder, ...] = (
     _single("training", lambda d: d.training, markdown.section_training),
@@ -141,6 +158,7 @@ _SECTIONS: tuple[_Builder, ...] = (
             markdown.section_structure),
     _single("aggregates", lambda d: aggregate_rows(d.inv, d.training, d.reps, d.seed),
             markdown.section_aggregates),
+    _atari,
 )
 
 
@@ -187,7 +205,8 @@ def reference_rows(reference: Path | None, keys: set) -> list[TrainingRow]:
 
 def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
                  seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False,
-                 reference: Path | None = None) -> Path:
+                 reference: Path | None = None,
+                 atari_tolerance: float = atari.DEFAULT_TOLERANCE) -> Path:
     """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
 
     Args:
@@ -201,12 +220,18 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
         reference: a results archive (``scn archive``): its finished runs of the same cells
             are shown in a section of their own, labelled as such (e.g. the paper-budget
             numbers beside a quick run's).
+        atari_tolerance: Table 3's similarity rule: SCN-8 wins a game when it scores at least
+            MLP-512 minus this fraction of the game's human - random gap
+            (``scn.experiments.report.atari``).
 
     Raises:
         ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, matplotlib /
             rliable are not installed, or (``require_runs``) there is nothing to report.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    if not (isinstance(atari_tolerance, int | float) and 0 <= atari_tolerance < 1):
+        raise ScnError(f"the Atari tolerance is a fraction of a game's human - random gap in "
+                       f"[0, 1), got {atari_tolerance!r}")
     _prepare(runs_dir, out_dir)
     inv = load_inventory(runs_dir, out_dir)
     if require_runs and not inv.runs and not inv.evals:
@@ -217,7 +242,8 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
     colours = figures.colours([r.policy for r in inv.runs] + [e.policy for e in inv.evals]
                               + [k[2] for k in keys])
     data = _Data(inv, training_rows(inv, params), reps, seed,
-                 reference_rows(reference, {r.key for r in inv.finished()}), reference)
+                 reference_rows(reference, {r.key for r in inv.finished()}), reference,
+                 atari_tolerance)
     texts = [markdown.header(inv, runs_dir)]
     for build in _SECTIONS:
         section = build(data)
