@@ -51,7 +51,7 @@ class ParamsCmd:
     """Print JSON instead of a table."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
-        from scn.policies import ActionSpace, count_params, make_policy
+        from scn.policies import ActionSpace, count_params, count_value_head, make_policy
 
         if not self.policy:
             raise ScnError("give at least one policy spec: --policy scn-16 [mlp-64 ...]")
@@ -76,6 +76,9 @@ class ParamsCmd:
             specs.append(policy.spec)
             rows.append({"policy": text, "spec": policy.spec.name, "head": policy.head,
                          "params": n.network, "log_std": n.log_std, "total": n.total})
+            critic = count_value_head(policy)
+            if critic is not None:  # CNN specs: the value head on the policy's own trunk
+                rows[-1]["critic_head"] = critic
         base = baseline_row(specs, self.algo)
         ref = rows[0 if base is None else base]
         for row in rows:
@@ -89,12 +92,14 @@ class ParamsCmd:
 
 
 def baseline_row(specs: Sequence[Any], algo: str) -> int | None:
-    """Index of the first MLP-64 of the trainer family (``mlp-64`` at its default depth, on a CNN
-    trunk or not), the baseline the paper compares SCN-16 with; None when none is listed."""
+    """Index of the first MLP-64 of the trainer family (``mlp-64`` at its default depth), the
+    baseline the paper compares SCN-16 with, or on a CNN trunk the first MLP-512 (Baselines'
+    Atari ``CnnPolicy``, the paper's Table 3 baseline); None when none is listed."""
     from scn.policies.specs import default_depth
 
     for i, spec in enumerate(specs):
-        if spec.kind == "mlp" and spec.hidden == (64,) * default_depth("mlp", algo, spec.cnn):
+        width = 512 if spec.cnn else 64
+        if spec.kind == "mlp" and spec.hidden == (width,) * default_depth("mlp", algo, spec.cnn):
             return i
     return None
 
@@ -106,10 +111,17 @@ def print_params_table(rows: list[dict], algo: str, of: str) -> None:
     table = Table(title=f"parameters ({algo})")
     for col in ("policy", "spec", "params", "log-std", "total", f"% of {of}"):
         table.add_column(col, justify="left" if col in ("policy", "spec") else "right")
+    critic = any("critic_head" in r for r in rows)
+    if critic:
+        table.add_column("critic head", justify="right")
     for r in rows:
         table.add_row(r["policy"], r["spec"], str(r["params"]), str(r["log_std"]),
-                      str(r["total"]), f"{r['percent']:.1f}")
-    Console(width=100).print(table)
+                      str(r["total"]), f"{r['percent']:.1f}",
+                      *([str(r.get("critic_head", ""))] if critic else []))
+    Console(width=110).print(table)
+    if critic:
+        print("critic head: the value head's parameters on the policy's own conv trunk (PPO); "
+              "cnn-mlp-512's value reads its fc 512, the others get an fc 512 of their own")
 
 
 @dataclass(frozen=True)

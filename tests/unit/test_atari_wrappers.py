@@ -121,7 +121,7 @@ def test_episodic_life_ends_the_episode_at_a_lost_life_and_resets_only_at_game_o
 def test_fire_reset_presses_fire_then_action_2_after_every_reset():
     game = FakeGame(lives=3, life_every=100)
     env = wrap_deepmind(game, training=True)
-    assert isinstance(env.env.env.env, FireReset)
+    assert isinstance(env.env.env.env, FireReset)  # FrameStack(ClipReward(WarpFrame(.)))
     env.reset(seed=0)
     noops = game.frame - 8
     assert game.log[1:1 + noops] == [("step", 0)] * noops
@@ -183,6 +183,24 @@ def test_warp_is_opencv_luma_and_area_shrink():
     stripes[:105] = 255  # top half white: rows 0..41 white, 42..83 black
     out = warp(stripes)
     assert (out[:42] == 255).all() and (out[42:] == 0).all()
+
+
+def test_game_score_and_the_evaluation_stack_play_whole_games():
+    """Evaluation: lost lives are reset inside (NOOP, FIRE, 2 as in training), one episode per
+    game, rewards raw and including those of the life-reset steps (Baselines' Monitor)."""
+    game = FakeGame(lives=2, life_every=100, reward_at={50: 7.0, 101: 3.0})
+    env = wrap_deepmind(game, training=False)
+    env.reset(seed=0)
+    total, steps, terminated = 0.0, 0, False
+    while not terminated:
+        _, reward, terminated, truncated, info = env.step(3)
+        total, steps = total + reward, steps + 1
+        assert not truncated
+    # frame 101 (+3) falls in the life reset's NOOP step, not in a step of the policy
+    assert total == 10.0 == info["game_score"] and info["game_over"]
+    # FIRE and 2 after the game reset, NOOP, FIRE and 2 after the lost life: Monitor saw them
+    assert info["game_steps"] == steps + 2 + 3
+    assert ("step", 1) in game.log[-(4 * steps):]
 
 
 def test_the_sixty_games_are_registered_noframeskip_v4_ids():

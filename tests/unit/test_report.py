@@ -430,3 +430,71 @@ def test_reference_archive_is_shown_apart_for_the_same_cells_only(tmp_path):
     assert float(row(read_csv(out / "training.csv"), policy="scn-16")["final_mean"]) == 1.0
     plain = write_report(runs, tmp_path / "plain", reps=50, reference=tmp_path / "none")
     assert "1b. Reference" not in plain.read_text()
+
+
+# -- the Atari section (Table 3) ---------------------------------------------------------------
+def _training(env, policy, final, average, seeds=3):
+    from scn.experiments.report.rows import TrainingRow
+
+    return TrainingRow(env, "ppo", policy, seeds, 3, 0, 0, 0, "0 1 2", 1, 1, "1", final, 0.0,
+                       average, 0.0, None, None)
+
+
+def test_atari_table3_counts_similar_scores_as_scn_wins():
+    from scn.experiments.report import atari
+
+    rows = [
+        # pong: human - random = 35.3; 5% = 1.765: -1.5 below is similar, -2 is a loss
+        _training("PongNoFrameskip-v4", "cnn-scn-8", 10.0, 5.0),
+        _training("PongNoFrameskip-v4", "cnn-mlp-512", 11.5, 7.0),
+        _training("BreakoutNoFrameskip-v4", "cnn-scn-8", 50.0, 20.0),
+        _training("BreakoutNoFrameskip-v4", "cnn-mlp-512", 40.0, 30.0),
+        # no reference scores: the scale is the larger absolute score (5% of 1000 = 50)
+        _training("PooyanNoFrameskip-v4", "cnn-scn-8", 960.0, 100.0),
+        _training("PooyanNoFrameskip-v4", "cnn-mlp-512", 1000.0, 200.0),
+        _training("AlienNoFrameskip-v4", "cnn-scn-8", 1.0, 1.0),  # no MLP-512: left out
+    ]
+    games = {g.game: g for g in atari.game_rows(rows)}
+    assert set(games) == {"pong", "breakout", "pooyan"}
+    assert (games["pong"].final_winner, games["pong"].final_by_rule) == ("scn", True)
+    assert games["pong"].average_winner == "mlp"
+    assert (games["breakout"].final_winner, games["breakout"].final_by_rule) == ("scn", False)
+    assert games["breakout"].average_winner == "mlp"
+    assert games["pooyan"].scale_from == "max |score|" and games["pooyan"].final_by_rule
+    table = {t.metric: t for t in atari.table3_rows(list(games.values()))}
+    assert (table["final"].scn_wins, table["final"].scn_wins_by_rule,
+            table["final"].mlp_wins) == (3, 2, 0)
+    assert (table["average"].scn_wins, table["average"].mlp_wins) == (0, 3)
+    strict = {t.metric: t for t in atari.table3_rows(atari.game_rows(rows, tolerance=0.0))}
+    assert (strict["final"].scn_wins, strict["final"].mlp_wins) == (1, 2)
+    assert (table["final"].paper_scn_wins, table["final"].paper_mlp_wins) == (35, 25)
+
+
+def test_human_normalised_scores():
+    from scn.experiments.atari_scores import REFERENCE, human_normalised
+
+    assert human_normalised("pong", -20.7) == 0.0
+    assert human_normalised("pong", 14.6) == pytest.approx(1.0)
+    assert human_normalised("pooyan", 5.0) is None
+    assert len(REFERENCE) == 55
+
+
+def test_atari_report_section(tmp_path):
+    """Two games x two policies x two seeds: Table 3, the grid, the aggregates in report.md."""
+
+    root = tmp_path / "runs"
+    for env in ("PongNoFrameskip-v4", "BreakoutNoFrameskip-v4"):
+        for policy, (c, d) in (("cnn-scn-8", (-20, 5)), ("cnn-mlp-512", (-20, 0))):
+            for seed in (0, 1):
+                write_run(root, env, policy, seed, [c] * 50 + [d + seed] * 100)
+    path = write_report(root, tmp_path / "report", reps=50)
+    text = path.read_text()
+    assert "## Atari (paper Table 3)" in text and "atari_curves.png" in text
+    table = read_csv(tmp_path / "report" / "atari_table3.csv")
+    assert {r["metric"]: r["scn_wins"] for r in table} == {"final": "2", "average": "2"}
+    aggs = read_csv(tmp_path / "report" / "atari_aggregates.csv")
+    assert {r["metric"] for r in aggs} >= {"IQM", "mean", "P(cnn-scn-8 > cnn-mlp-512)"}
+    assert (tmp_path / "report" / "atari_curves.png").stat().st_size > 0
+    with pytest.raises(ScnError, match="Atari tolerance"):
+        write_report(root, tmp_path / "other", atari_tolerance=1.5)
+    assert not (tmp_path / "other").exists()

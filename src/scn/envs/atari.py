@@ -11,6 +11,7 @@ API (``done = terminated or truncated``), in the same order:
 * ``NoopReset``: after a game reset, 1..30 (uniform, inclusive) raw frames of NOOP;
 * ``MaxAndSkip``: the action repeated 4 frames, rewards summed, the pixel-wise max of the last two
   RGB frames returned;
+* ``GameScore``: the raw score and steps of the game, where Baselines' ``Monitor`` was;
 * ``EpisodicLife``: a lost life (``lives`` fell and is still positive) ends the episode
   (``terminated``); its ``reset`` then takes one NOOP step instead of resetting the game;
   ``info["game_over"]`` says whether the game itself ended;
@@ -22,11 +23,11 @@ API (``done = terminated or truncated``), in the same order:
 * ``FrameStack``: the last 4 frames ``[84, 84, 4]`` uint8, zeros before the first frame of an
   episode (every reset).
 
-``make_env`` on an Atari id gives the evaluation stack (whole games, raw rewards: no episodic
-life, no clipping); the training vector env ``AtariEnvs`` uses the full one and reports each
-finished *game* with its raw score (all lives), as Baselines' ``Monitor`` did, while its dones
-mark every lost life. ``AtariEnvs`` resumes exactly: each game is reset from a recorded seed and
-its actions are replayed.
+``make_env`` on an Atari id gives the evaluation stack (``WholeGame``: the same dynamics, lost
+lives handled inside, raw rewards, one episode per game); the training vector env ``AtariEnvs``
+uses the training stack and reports each finished *game* with its raw score (all lives), as
+Baselines' ``Monitor`` did, while its dones mark every lost life. ``AtariEnvs`` resumes exactly:
+each game is reset from a recorded seed and its actions are replayed.
 
 Difference from 2018: ale-py's ``NoFrameskip-v4`` ids end a game at 108,000 frames (30 minutes
 of play, ``truncated``); Gym's 2018 registration ended it by its own step limit instead.
@@ -126,6 +127,28 @@ class MaxAndSkip(gym.Wrapper):
             if terminated or truncated:  # the frames of a finished game do not matter
                 break
         return self._buf.max(axis=0), total, terminated, truncated, info
+
+
+class GameScore(gym.Wrapper):
+    """The raw score and agent steps of the game so far, in ``info["game_score"]`` and
+    ``info["game_steps"]``: where Baselines' ``Monitor`` sat (on ``make_atari``'s env), so the
+    steps that resets take after a lost life (NOOP, FIRE) count, and the reset's no-ops do not."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.score, self.steps = 0.0, 0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.score, self.steps = 0.0, 0
+        return obs, {**info, "game_score": 0.0, "game_steps": 0}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.score += float(reward)
+        self.steps += 1
+        return obs, reward, terminated, truncated, {**info, "game_score": self.score,
+                                                    "game_steps": self.steps}
 
 
 class EpisodicLife(gym.Wrapper):
@@ -231,25 +254,50 @@ class FrameStack(gym.Wrapper):
         return self._stack.copy(), reward, terminated, truncated, info
 
 
+class WholeGame(gym.Wrapper):
+    """Evaluation: the training stack's dynamics, one episode per game, raw points.
+
+    A lost life ends no episode here: the life reset of the training stack (NOOP, FIRE, the frame
+    stack zeroed) runs inside the step, so a policy meets exactly the states it was trained on.
+    The reward is the raw score gained since the last step (``GameScore``: reset steps included).
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._score = 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._score = 0.0
+        return obs, info
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        if (terminated or truncated) and not info["game_over"]:
+            obs, info = self.env.reset()  # a lost life
+            terminated = truncated = False
+        reward, self._score = info["game_score"] - self._score, info["game_score"]
+        return obs, reward, terminated, truncated, info
+
+
 def has_fire(env: gym.Env) -> bool:
     return "FIRE" in env.unwrapped.get_action_meanings()
 
 
 def wrap_deepmind(env: gym.Env, training: bool) -> gym.Env:
-    """Baselines' ``make_atari`` + ``wrap_deepmind`` + 4-frame stack on a NoFrameskip env.
+    """Baselines' ``make_atari`` + ``Monitor`` + ``wrap_deepmind`` + 4-frame stack on a
+    NoFrameskip env.
 
-    ``training=False`` (evaluation, ``make_env``): no episodic life and no reward clipping, so an
-    episode is a whole game scored in raw points.
+    ``training=False`` (evaluation, ``make_env``): the same stack without reward clipping, inside
+    ``WholeGame``, so an episode is a whole game scored in raw points.
     """
-    env = MaxAndSkip(NoopReset(env))
-    if training:
-        env = EpisodicLife(env)
+    env = EpisodicLife(GameScore(MaxAndSkip(NoopReset(env))))
     if has_fire(env):
         env = FireReset(env)
     env = WarpFrame(env)
     if training:
-        env = ClipReward(env)
-    return FrameStack(env)
+        return FrameStack(ClipReward(env))
+    return WholeGame(FrameStack(env))
 
 
 def make_atari(env_id: str, training: bool = True, **kwargs) -> gym.Env:
@@ -278,8 +326,8 @@ class AtariEnvs(HostEnvs):
         self._rng = np.random.default_rng(seed)
         self._seeds = [0] * num_envs
         self._actions: list[list[int]] = [[] for _ in range(num_envs)]
-        self._returns = [0.0] * num_envs  # raw score of the game so far
-        self._lengths = [0] * num_envs  # agent steps of the game so far
+        self._returns = [0.0] * num_envs  # raw score of the game so far (GameScore)
+        self._lengths = [0] * num_envs  # agent steps of the game so far, life resets included
         self._out = (np.zeros((num_envs, *self.observation_space.shape), np.uint8),
                      np.zeros(num_envs), np.zeros(num_envs, bool))
 
@@ -295,8 +343,7 @@ class AtariEnvs(HostEnvs):
     def _step_one(self, i: int, action: int):
         o, r, terminated, truncated, info = self.envs[i].step(action)
         self._actions[i].append(action)
-        self._returns[i] += float(info["raw_reward"])
-        self._lengths[i] += 1
+        self._returns[i], self._lengths[i] = info["game_score"], info["game_steps"]
         return o, r, terminated or truncated, info["game_over"], truncated and not terminated
 
     def step(self, actions):

@@ -7,6 +7,7 @@ from scn.policies.modules import MLP, SCN, Linear, Locomotor, NatureCNN
 from scn.policies.params import (
     ParamCount,
     count_params,
+    count_value_head,
     load_policy,
     read_policy_file,
     save_policy,
@@ -44,6 +45,7 @@ __all__ = [
     "PolicySpec",
     "SumPolicy",
     "count_params",
+    "count_value_head",
     "load_policy",
     "make_critic",
     "make_policy",

@@ -60,6 +60,24 @@ def count_params(policy: Policy) -> ParamCount:
     return ParamCount(sum(sizes.values()), log_std)
 
 
+def count_value_head(policy: Policy) -> int | None:
+    """Parameters of a CNN policy's value head on its shared trunk (PPO's Atari critic:
+    ``scn.policies.CnnValueHead``); None for vector policies (their critic is a network apart)."""
+    if not policy.spec.cnn or policy.algo == "es":
+        return None
+    from scn.policies.policy import make_value_head
+
+    head = make_value_head(policy.spec)
+
+    def init():
+        params = policy.init(jax.random.key(0))
+        _, conv, hidden = policy.apply_features(params, jax.numpy.zeros((1, *policy.obs_shape),
+                                                                        jax.numpy.uint8))
+        return head.init(jax.random.key(1), conv, hidden)
+
+    return sum(int(np.prod(x.shape)) for x in jax.tree.leaves(jax.eval_shape(init)))
+
+
 def save_policy(path: str | os.PathLike, policy: Policy, params: Params,
                 obs_norm: RunningMeanStd | None = None, obs_clip: float = 10.0,
                 metadata: dict[str, Any] | None = None,
