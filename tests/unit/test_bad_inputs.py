@@ -96,6 +96,12 @@ REFUSED: list[tuple[list[str], str]] = [
     (train("--policy", "loco-4x4"), "one size"),
     (train("--policy", "scn-99999999"), "at most 1000000"),
     (train("--policy", "cnn-scn-8"), "needs image observations"),
+    # -- train: Atari (the paper's NoFrameskip-v4 games)
+    (train("--env", "BrekoutNoFrameskip-v4", "--total-timesteps", "4096"),
+     "unknown Atari game 'BrekoutNoFrameskip-v4'; did you mean BreakoutNoFrameskip-v4"),
+    (train("--env", "HalfCheetah-v5", "--policy", "cnn-mlp-512"), "needs image observations"),
+    (train("--env", "PongNoFrameskip-v4", "--policy", "mlp-64", "--ppo.num-envs", "1"),
+     "need a CNN spec such as cnn-scn-8"),
     # -- train: PPO settings
     (train("--ppo.num-minibatches", "7"), "must divide"),
     (train("--ppo.num-minibatches", "0"), "num_minibatches must be an integer of at least 1"),
@@ -222,8 +228,13 @@ REFUSED: list[tuple[list[str], str]] = [
     ([*EXPERIMENT, "--ppo.gamma", "2"], "gamma must be finite and in [0, 1]"),
     ([*EXPERIMENT, "--out", "{file}"], "a file is in the way"),
     (["experiment", "run", "robustness", "--sizes", "8", "--out", "out/exp"], "takes no --sizes"),
+    (["experiment", "run", "atari", "--policies", "scn-0", "--out", "out/exp"],
+     "malformed policy spec 'cnn-scn-0'"),
+    (["experiment", "run", "scn-vs-mlp", "--policies", "scn-4", "--out", "out/exp"],
+     "takes no --policies"),
     # -- report
     (["report", "out/none"], "does not exist or is not a directory"),
+    (["report", "{run}", "--atari-tolerance", "1.5", "--out", "out/report"], "Atari tolerance"),
     (["report", "{file}"], "does not exist or is not a directory"),
     (["report", "{empty}", "--out", "out/report"], "holds no run directory"),
     (["report", "{noruns}", "--out", "out/report"], "holds no run directory"),
@@ -248,6 +259,10 @@ REFUSED: list[tuple[list[str], str]] = [
     (["bench", "policy", "--repeats", "0"], "must be at least 1"),
     # -- render
     (["render", "{run}", "--out", "out/episode.gif"], "draws the driving envs"),
+    (["render", "--env", "PongNoFrameskip-v5", "--random", "--out", "out/episode.gif"],
+     "draws the driving envs"),
+    (["render", "--env", "PangNoFrameskip-v4", "--random", "--out", "out/episode.gif"],
+     "unknown Atari game"),
     (["render", "out/none", "--out", "out/episode.gif"], "is not a run directory"),
     (["render", "{run}", "--random", "--out", "out/episode.gif"], "not both"),
     (["render", "--out", "out/episode.gif"], "give RUN_DIR"),
