@@ -60,7 +60,7 @@ def test_atari_defaults_and_whole_game_episodes(reference_run):
     assert all(int(e["length"]) > 40 for e in episodes)
     assert all(float(e["return"]) == int(float(e["return"])) >= 0 for e in episodes)
     policy, _params, norm, _ = read_policy_file(reference_run / "policy.scn")
-    assert policy.spec.name == "cnn-scn-8" and norm is None and policy.obs_shape == (84, 84, 4)
+    assert policy.spec.name == "cnn-scn-8" and norm is None and policy.obs_shape == (4, 84, 84)
 
 
 def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigkill_after_rows):

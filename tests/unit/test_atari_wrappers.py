@@ -159,14 +159,14 @@ def test_frame_stack_puts_the_newest_frame_last_and_zeroes_at_reset():
     env = FrameStack(gym.wrappers.TransformObservation(
         game, lambda o: o[..., 0], gym.spaces.Box(0, 255, (6, 4), np.uint8)))
     obs, _ = env.reset()
-    assert obs.shape == (6, 4, 4) and list(obs[0, 0]) == [0, 0, 0, 0]
+    assert obs.shape == (4, 6, 4) and list(obs[:, 0, 0]) == [0, 0, 0, 0]
     for _ in range(5):
         obs, *_ = env.step(0)
-    assert list(obs[0, 0]) == [2, 3, 4, 5]
+    assert list(obs[:, 0, 0]) == [2, 3, 4, 5] and (obs[-1] == 5).all()
     obs, _ = env.reset()
-    assert list(obs[0, 0]) == [0, 0, 0, 0]
+    assert list(obs[:, 0, 0]) == [0, 0, 0, 0]
     obs, *_ = env.step(0)
-    assert list(obs[0, 0]) == [0, 0, 0, 1]
+    assert list(obs[:, 0, 0]) == [0, 0, 0, 1]
 
 
 def test_warp_is_opencv_luma_and_area_shrink():
@@ -179,6 +179,12 @@ def test_warp_is_opencv_luma_and_area_shrink():
         m = area_matrix(n_in, 84)
         np.testing.assert_allclose(m.sum(axis=1), 1.0, rtol=1e-6)
         np.testing.assert_allclose(m.sum(axis=0), 84 / n_in, rtol=1e-5)
+    rng = np.random.default_rng(0)
+    noise = rng.integers(0, 256, (210, 160, 3)).astype(np.uint8)
+    f = noise.astype(np.int64)
+    gray = ((f[..., 0] * 4899 + f[..., 1] * 9617 + f[..., 2] * 1868 + 8192) >> 14)
+    dense = area_matrix(210, 84).astype(np.float64) @ gray @ area_matrix(160, 84).T
+    assert np.abs(warp(noise).astype(int) - np.rint(dense)).max() <= 1  # taps = the matrix
     stripes = np.zeros((210, 160, 3), np.uint8)
     stripes[:105] = 255  # top half white: rows 0..41 white, 42..83 black
     out = warp(stripes)
@@ -212,7 +218,7 @@ def test_the_sixty_games_are_registered_noframeskip_v4_ids():
 def test_atari_envs_report_whole_games_and_resume_exactly():
     pytest.importorskip("ale_py")
     envs = AtariEnvs("PongNoFrameskip-v4", 1, seed=3)
-    assert envs.observation_space.shape == (84, 84, 4)
+    assert envs.observation_space.shape == (4, 84, 84)
     envs.reset()
     rng = np.random.default_rng(0)
     actions = rng.integers(0, envs.action_space.n, size=(60, 1))

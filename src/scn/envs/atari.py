@@ -20,8 +20,8 @@ API (``done = terminated or truncated``), in the same order:
 * ``WarpFrame``: RGB -> luma with OpenCV's ``COLOR_RGB2GRAY`` fixed-point weights, then 84x84 by
   area averaging (OpenCV's ``INTER_AREA`` for a shrink; OpenCV itself is not a dependency);
 * ``ClipReward``: reward -> its sign, the raw one in ``info["raw_reward"]``;
-* ``FrameStack``: the last 4 frames ``[84, 84, 4]`` uint8, zeros before the first frame of an
-  episode (every reset).
+* ``FrameStack``: the last 4 frames ``[4, 84, 84]`` uint8 (channels first), zeros before the
+  first frame of an episode (every reset).
 
 ``make_env`` on an Atari id gives the evaluation stack (``WholeGame``: the same dynamics, lost
 lives handled inside, raw rewards, one episode per game); the training vector env ``AtariEnvs``
@@ -202,13 +202,33 @@ def area_matrix(n_in: int, n_out: int) -> np.ndarray:
     return (m / scale).astype(np.float32)
 
 
+@cache
+def area_taps(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """``area_matrix`` as taps: ``(index [k, n_out], weight [k, n_out])``, the ``k`` input pixels
+    (at most) of each output pixel and their shares (zero-padded)."""
+    m = area_matrix(n_in, n_out)
+    k = int((m > 0).sum(axis=1).max())
+    idx, w = np.zeros((k, n_out), np.intp), np.zeros((k, n_out), np.float32)
+    for o in range(n_out):
+        nz = np.flatnonzero(m[o])
+        idx[:len(nz), o], w[:len(nz), o] = nz, m[o, nz]
+    return idx, w
+
+
 def warp(frame: np.ndarray, size: int = SIZE) -> np.ndarray:
-    """RGB ``[H, W, 3]`` uint8 -> gray ``[size, size]`` uint8 (OpenCV's RGB2GRAY, INTER_AREA)."""
+    """RGB ``[H, W, 3]`` uint8 -> gray ``[size, size]`` uint8 (OpenCV's RGB2GRAY, INTER_AREA).
+
+    The area resize is separable and sparse (at most 4 input pixels per output pixel and axis),
+    so it runs as a few element-wise passes over taps, not as BLAS matmuls: BLAS's threads,
+    beside the emulator and JAX's, made the env step 10x slower on 2 shared cores.
+    """
     f = frame.astype(np.int32)
     # cv2.COLOR_RGB2GRAY: (4899 R + 9617 G + 1868 B + 2^13) >> 14, i.e. 0.299 / 0.587 / 0.114
-    gray = ((f[..., 0] * 4899 + f[..., 1] * 9617 + f[..., 2] * 1868 + 8192) >> 14)
-    out = area_matrix(frame.shape[0], size) @ gray.astype(np.float32) @ \
-        area_matrix(frame.shape[1], size).T
+    gray = ((f[..., 0] * 4899 + f[..., 1] * 9617 + f[..., 2] * 1868 + 8192) >> 14).astype(
+        np.float32)
+    (ri, rw), (ci, cw) = area_taps(frame.shape[0], size), area_taps(frame.shape[1], size)
+    rows = sum(rw[k][:, None] * gray[ri[k]] for k in range(len(ri)))  # [size, W]
+    out = sum(rows[:, ci[k]] * cw[k] for k in range(len(ci)))  # [size, size]
     return np.rint(out).astype(np.uint8)
 
 
@@ -233,24 +253,28 @@ class ClipReward(gym.Wrapper):
 
 
 class FrameStack(gym.Wrapper):
-    """The last ``k`` frames ``[H, W, k]``, newest last; zeros before an episode's first frame."""
+    """The last ``k`` frames ``[k, H, W]``, newest last; zeros before an episode's first frame.
+
+    Channels first (Baselines stacked on the last axis; the Nature CNN computes the same either
+    way, ``scn.policies.NatureCNN``): shifting whole frames is a contiguous copy.
+    """
 
     def __init__(self, env: gym.Env, k: int = STACK):
         super().__init__(env)
         h, w = env.observation_space.shape
-        self.observation_space = gym.spaces.Box(0, 255, (h, w, k), np.uint8)
-        self._stack = np.zeros((h, w, k), np.uint8)
+        self.observation_space = gym.spaces.Box(0, 255, (k, h, w), np.uint8)
+        self._stack = np.zeros((k, h, w), np.uint8)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._stack[:] = 0
-        self._stack[..., -1] = obs
+        self._stack[-1] = obs
         return self._stack.copy(), info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._stack[..., :-1] = self._stack[..., 1:]
-        self._stack[..., -1] = obs
+        self._stack[:-1] = self._stack[1:]
+        self._stack[-1] = obs
         return self._stack.copy(), reward, terminated, truncated, info
 
 
