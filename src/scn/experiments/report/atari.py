@@ -6,12 +6,13 @@ average episodic reward. The paper: "If the metric is similar, we consider SCN w
 smaller", without saying what similar is. Here it is explicit: SCN-8 wins a game when its score
 is at least MLP-512's minus ``tolerance`` times the game's score scale, the human - random gap
 of its published reference scores (``scn.experiments.atari_scores``; for the five games without
-them, the larger of the two absolute scores). The default, ``DEFAULT_TOLERANCE`` = 0.05 (5% of
-the human - random gap, 0.05 human-normalised), is about the smallest difference that PPO's
-three-seed means resolve: seed-to-seed standard deviations of 10M-step PPO scores are typically
-0.05-0.2 human-normalised (Schulman et al. 2017, Table 6, and our own runs: docs/results.md), so
-a smaller gap is noise, while a larger tolerance would count real losses as wins. The rows say
-which games were decided by the rule, so the count without it can be read off.
+them, the larger of the two absolute scores). The default, ``DEFAULT_TOLERANCE`` = 0.05, is 5% of
+the human - random gap (0.05 human-normalised): the paper gives no threshold; 5% of the distance
+from random play to a human tester is, we assume, within the seed-to-seed spread of a three-seed
+PPO mean on most games (not measured here at 10M steps), and small enough that a clear loss is
+not counted as a win. The table also counts the games decided by the rule
+(``by rule``), so the strict count (tolerance 0) can be read off; ``scn report
+--atari-tolerance`` changes it.
 
 Aggregates: IQM and mean of the human-normalised final rewards over the games that have
 reference scores (every run of each game, games equally weighted), with stratified-bootstrap
