@@ -100,7 +100,9 @@ def main() -> None:
                      ("gymnasium-preprocessing", gymnasium_preprocessing)):
         try:
             results[name] = fn(args.game, args.num_envs, args.steps)
-        except ImportError as e:
+        except Exception as e:  # a missing package (Gymnasium's wrapper needs OpenCV)
+            if not isinstance(e, ImportError) and type(e).__name__ != "DependencyNotInstalled":
+                raise
             print(f"{name:>24}: skipped ({e})")
             continue
         print(f"{name:>24}: {results[name]:8.0f} steps/s  ({results[name] / results['scn']:.2f}x "
