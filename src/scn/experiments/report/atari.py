@@ -197,7 +197,7 @@ def plot_grid(rows: list[CurveRow], colours: dict, path: Path) -> None:
     envs = sorted({r.env_id for r in rows})
     ncols = min(6, len(envs))
     nrows = -(-len(envs) // ncols)
-    fig = Figure(figsize=(2.6 * ncols, 2.0 * nrows + 0.6), layout="constrained")
+    fig = Figure(figsize=(max(2.6 * ncols, 5.5), 2.0 * nrows + 0.6), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax in axes[len(envs):]:
