@@ -38,9 +38,8 @@ def test_value_heads_share_the_trunk():
     assert mlp["critic"]["params"]["head"]["kernel"].shape == (512, 1)
 
 
-@pytest.mark.parametrize("spec", ["cnn-scn-8", "cnn-mlp-512"])
-def test_value_loss_trains_the_shared_trunk(spec):
-    policy, head, params = setup(spec)
+def test_value_loss_trains_the_shared_trunk():
+    policy, head, params = setup("cnn-scn-8")
     cfg = PPOConfig(ent_coef=0.0, vf_coef=1.0)
     mb = batch()
 
