@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from scn.policies import ActionSpace, make_policy, make_value_head
 from scn.trainers.ppo import ATARI_PPO, PPOConfig, ppo_loss, shared_forward
