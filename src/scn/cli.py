@@ -51,7 +51,7 @@ class ParamsCmd:
     """Print JSON instead of a table."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
-        from scn.policies import ActionSpace, count_params, make_policy
+        from scn.policies import ActionSpace, count_params, count_value_head, make_policy
 
         if not self.policy:
             raise ScnError("give at least one policy spec: --policy scn-16 [mlp-64 ...]")
@@ -76,6 +76,9 @@ class ParamsCmd:
             specs.append(policy.spec)
             rows.append({"policy": text, "spec": policy.spec.name, "head": policy.head,
                          "params": n.network, "log_std": n.log_std, "total": n.total})
+            critic = count_value_head(policy)
+            if critic is not None:  # CNN specs: the value head on the policy's own trunk
+                rows[-1]["critic_head"] = critic
         base = baseline_row(specs, self.algo)
         ref = rows[0 if base is None else base]
         for row in rows:
@@ -89,12 +92,14 @@ class ParamsCmd:
 
 
 def baseline_row(specs: Sequence[Any], algo: str) -> int | None:
-    """Index of the first MLP-64 of the trainer family (``mlp-64`` at its default depth, on a CNN
-    trunk or not), the baseline the paper compares SCN-16 with; None when none is listed."""
+    """Index of the first MLP-64 of the trainer family (``mlp-64`` at its default depth), the
+    baseline the paper compares SCN-16 with, or on a CNN trunk the first MLP-512 (Baselines'
+    Atari ``CnnPolicy``, the paper's Table 3 baseline); None when none is listed."""
     from scn.policies.specs import default_depth
 
     for i, spec in enumerate(specs):
-        if spec.kind == "mlp" and spec.hidden == (64,) * default_depth("mlp", algo, spec.cnn):
+        width = 512 if spec.cnn else 64
+        if spec.kind == "mlp" and spec.hidden == (width,) * default_depth("mlp", algo, spec.cnn):
             return i
     return None
 
@@ -106,10 +111,17 @@ def print_params_table(rows: list[dict], algo: str, of: str) -> None:
     table = Table(title=f"parameters ({algo})")
     for col in ("policy", "spec", "params", "log-std", "total", f"% of {of}"):
         table.add_column(col, justify="left" if col in ("policy", "spec") else "right")
+    critic = any("critic_head" in r for r in rows)
+    if critic:
+        table.add_column("critic head", justify="right")
     for r in rows:
         table.add_row(r["policy"], r["spec"], str(r["params"]), str(r["log_std"]),
-                      str(r["total"]), f"{r['percent']:.1f}")
-    Console(width=100).print(table)
+                      str(r["total"]), f"{r['percent']:.1f}",
+                      *([str(r.get("critic_head", ""))] if critic else []))
+    Console(width=110).print(table)
+    if critic:
+        print("critic head: the value head's parameters on the policy's own conv trunk (PPO); "
+              "cnn-mlp-512's value reads its fc 512, the others get an fc 512 of their own")
 
 
 @dataclass(frozen=True)
@@ -196,12 +208,21 @@ class TrainOptions:
                            "into its own run directory), e.g. --out runs/x/seed-{seed}")
         specs = [RunSpec(self.env, normalize_spec(self.policy), seed, self.total_timesteps,
                          self.backend, self.checkpoint_every) for seed in seeds]
+        config = getattr(self, self.algo)
+        if self.algo == "ppo" and self.env.endswith("NoFrameskip-v4"):
+            # an Atari game: Baselines' Atari settings, with the --ppo.* flags given on top
+            import dataclasses
+
+            from scn.trainers.ppo import ATARI_PPO
+
+            config = dataclasses.replace(ATARI_PPO, **{f: getattr(config, f)
+                                                       for f in (given or {}).get("ppo", ())})
         outs = [self.out_dir(seed) for seed in seeds]
         existed = [out.exists() for out in outs]
         try:
             with progress_bar(self.progress) as report:
-                summaries = train_seeds(specs, getattr(self, self.algo), [str(o) for o in outs],
-                                        self.resume, report)
+                summaries = train_seeds(specs, config, [str(o) for o in outs], self.resume,
+                                        report)
         except BrokenPipeError:
             raise
         except OSError as e:
@@ -625,6 +646,8 @@ class ExperimentRunOptions:
     """Trainers to keep, e.g. --algos ppo (default: the set's)."""
     sizes: tuple[str, ...] | None = None
     """scn-vs-mlp: hidden sizes to sweep, e.g. --sizes 64,32,16,8,4 (Table 1)."""
+    policies: tuple[str, ...] | None = None
+    """atari: policy specs to add to SCN-8, MLP-512 and MLP-8, e.g. --policies scn-4."""
     executor: Literal["local", "ray", "inline"] = "local"
     """local: worker processes on this machine; ray: Ray tasks (a local Ray or a cluster);
     inline: one run at a time in this process (debugging)."""
@@ -661,7 +684,7 @@ class ExperimentRunOptions:
         sweep = experiment.sweep(
             self.preset, budget=self.budget, seeds=_int_list(self.seeds, "--seeds"),
             envs=_str_list(self.envs), algos=_str_list(self.algos),
-            sizes=_int_list(self.sizes, "--sizes"),
+            sizes=_int_list(self.sizes, "--sizes"), policies=_str_list(self.policies),
             overrides=explicit_overrides(self, given) or None,
             checkpoint_every=self.checkpoint_every)
         check_budgets(sweep.cells)
@@ -744,6 +767,9 @@ class ReportCmd:
     """A runs directory, e.g. runs/scn-vs-mlp."""
     out: str | None = None
     """Output directory (default RUNS_DIR/report)."""
+    atari_tolerance: float = 0.05
+    """Atari Table 3: SCN-8 wins a game when it scores at least MLP-512 minus this fraction of
+    the game's human - random gap ("similar counts as an SCN win"; docs/results.md says why)."""
     reference: str | None = None
     """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
 
@@ -760,7 +786,7 @@ class ReportCmd:
         with os_errors_in(f"writing the report to {out}"):
             path = write_report(Path(self.runs_dir), out, require_runs=True,
                                 reference=None if self.reference is None else
-                                Path(self.reference))
+                                Path(self.reference), atari_tolerance=self.atari_tolerance)
         print(f"report: {path}")
 
 
@@ -889,14 +915,15 @@ class AssetsCmd:
 
 @dataclass(frozen=True)
 class RenderCmd:
-    """Play a trained policy (or random actions) in a driving env and write a GIF or a PNG strip.
+    """Play a trained policy (or random actions) in a driving env or an Atari game and write a
+    GIF or a PNG strip.
 
     scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v1 --random --out FILE.png shows an untrained episode.
+    scn/Merge-v1 --random --out FILE.png shows an untrained episode (Atari: one whole game).
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
-    """A finished run directory of a driving env."""
+    """A finished run directory of a driving env or an Atari game."""
     out: str = "episode.gif"
     """Output file: .gif (animation, 10 frames/s) or .png (a strip of frames)."""
     env: str | None = None

@@ -7,11 +7,21 @@ from scn.policies.modules import MLP, SCN, Linear, Locomotor, NatureCNN
 from scn.policies.params import (
     ParamCount,
     count_params,
+    count_value_head,
     load_policy,
     read_policy_file,
     save_policy,
 )
-from scn.policies.policy import ActionSpace, Critic, Policy, make_critic, make_policy
+from scn.policies.policy import (
+    ActionSpace,
+    CnnValueHead,
+    Critic,
+    Policy,
+    make_critic,
+    make_policy,
+    make_value_head,
+    shares_fc,
+)
 from scn.policies.specs import PolicySpec, parse_spec
 
 __all__ = [
@@ -21,6 +31,7 @@ __all__ = [
     "ActionSpace",
     "Affine",
     "Categorical",
+    "CnnValueHead",
     "Critic",
     "DiagGaussian",
     "FlatLayout",
@@ -34,9 +45,11 @@ __all__ = [
     "PolicySpec",
     "SumPolicy",
     "count_params",
+    "count_value_head",
     "load_policy",
     "make_critic",
     "make_policy",
+    "make_value_head",
     "numpy_forward",
     "parse_spec",
     "pseudo_scn",
@@ -44,5 +57,6 @@ __all__ = [
     "read_layers",
     "read_policy_file",
     "save_policy",
+    "shares_fc",
     "to_params",
 ]
