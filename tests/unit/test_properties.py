@@ -139,9 +139,9 @@ PPO_RANGES = {
 }
 ES_RANGES = {
     "population": lambda v: _at_least_one(v) and v % 2 == 0,
-    **dict.fromkeys(("episodes", "num_workers"), _at_least_one),
-    **dict.fromkeys(("sigma", "learning_rate", "obs_clip"), _positive),
-    "l2_coef": _non_negative,
+    **dict.fromkeys(("episodes", "num_workers", "final_eval_episodes"), _at_least_one),
+    **dict.fromkeys(("sigma", "learning_rate", "obs_clip", "obs_min_var"), _positive),
+    **dict.fromkeys(("l2_coef", "action_noise"), _non_negative),
     "obs_norm_prob": _unit,
     "evaluator": lambda v: v in ("serial", "process", "ray"),
 }
