@@ -322,16 +322,22 @@ def test_a_driver_without_the_token_is_refused(cluster, tmp_path):
         assert reason in err[0] and not out.exists()
 
 
-def test_a_lost_node_s_run_resumes_elsewhere_and_equals_a_local_sweep(cluster, local_runs,
-                                                                      tmp_path):
+LONG = ["--budget", "25600"]  # runs long enough that a kill after the first checkpoint is mid-run
+
+
+def test_a_lost_node_s_run_resumes_elsewhere_and_equals_a_local_sweep(cluster, tmp_path):
     """Kill node b (every process of it) once its run has shipped a checkpoint, and delete its
     scratch disk: the run resumes on node a from the driver's copy and ends identical."""
     address, env, nodes = cluster
+    res = subprocess.run(sweep(tmp_path / "local", *LONG), capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    local_runs = {r: fingerprint(tmp_path / "local" / r) for r in RUNS}
     out = tmp_path / "runs"
     log = tmp_path / "driver.log"
     with open(log, "w") as f:
         driver = subprocess.Popen(sweep(out, "--executor", "ray", "--ray-address", address,
-                                        "--ray-files", "ship"), stdout=f,
+                                        "--ray-files", "ship", *LONG), stdout=f,
                                   stderr=subprocess.STDOUT, env=env, start_new_session=True)
     try:
         victim = None
