@@ -21,6 +21,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -113,6 +114,8 @@ class Node:
 def cluster(tmp_path_factory):
     """``(address, env, nodes)``: a started two-node cluster; ``env`` carries its token."""
     base = tmp_path_factory.mktemp("cluster")
+    # Ray's session sockets must fit AF_UNIX's 107 bytes: pytest-xdist's tmp paths are too long
+    sessions = Path(tempfile.mkdtemp(prefix="scn-ray-"))
     (base / "token").write_text(process_token())
     stub = base / "no-mujoco" / "mujoco"
     stub.mkdir(parents=True)
@@ -127,7 +130,7 @@ def cluster(tmp_path_factory):
     nodes = {}
     try:
         nodes["a"] = Node("a", ["--head", "--port", str(port), *common, "--resources",
-                                '{"node_a": 1}', "--temp-dir", str(base / "ray-a"),
+                                '{"node_a": 1}', "--temp-dir", str(sessions / "a"),
                                 "--include-dashboard", "false",
                                 "--dashboard-port", str(free_port()),
                                 "--ray-client-server-port", str(free_port()),
@@ -135,7 +138,7 @@ def cluster(tmp_path_factory):
                           {**env, "SCN_RAY_SCRATCH": str(base / "scratch-a")}, base)
         nodes["a"].wait_started()
         nodes["b"] = Node("b", ["--address", address, *common, "--resources", '{"node_b": 1}',
-                                "--temp-dir", str(base / "ray-b"),
+                                "--temp-dir", str(sessions / "b"),
                                 "--dashboard-agent-listen-port", str(free_port())],
                           {**env, "SCN_RAY_SCRATCH": str(base / "scratch-b"),
                            "PYTHONPATH": f"{stub.parent}:{SRC}"}, base)
@@ -144,6 +147,7 @@ def cluster(tmp_path_factory):
     finally:
         for node in reversed(nodes.values()):
             node.kill()
+        shutil.rmtree(sessions, ignore_errors=True)
 
 
 @pytest.fixture
