@@ -204,15 +204,18 @@ class ZFilter:
         return np.sqrt(self.s / (self.n - 1) if self.n > 1 else np.square(self.mean))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
+        # in place and without np.clip (slow on small arrays): the same arithmetic, one step
+        # of the rollout's hot loop
         x = np.asarray(x, np.float64)
         self.n += 1
         if self.n == 1:
             self.mean[...] = x
         else:
-            old = self.mean.copy()
-            self.mean[...] = old + (x - old) / self.n
-            self.s[...] = self.s + (x - old) * (x - self.mean)
-        return np.clip((x - self.mean) / (self.std + 1e-8), -self.clip, self.clip)
+            delta = x - self.mean
+            self.mean += delta / self.n
+            self.s += delta * (x - self.mean)
+        z = (x - self.mean) / (self.std + 1e-8)
+        return np.minimum(np.maximum(z, -self.clip), self.clip)
 
     def as_running_mean_std(self) -> RunningMeanStd:
         """The same normalisation in ``RunningMeanStd`` form (for the policy file):
@@ -422,8 +425,8 @@ class ContinuousACKTR:
             actions.append(ac)
             means.append(mean)
             prev = ob
-            env_ac = np.clip(self.low + (ac + 1.0) * 0.5 * (self.high - self.low), self.low,
-                             self.high)
+            env_ac = np.minimum(np.maximum(self.low + (ac + 1.0) * 0.5 * (self.high - self.low),
+                                           self.low), self.high)
             raw, reward, terminated, truncated, _ = self.env.step(env_ac.astype(np.float32))
             ob = self.filter(raw)
             rewards.append(float(reward))
