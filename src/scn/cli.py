@@ -69,6 +69,14 @@ class ParamsCmd:
                 ActionSpace.box(self.act_dim)
         else:
             raise ScnError("give --env ENV_ID, or both --obs-dim N and --act-dim N")
+        if self.algo == "acktr":  # its continuous variant reads [obs, previous obs]
+            from scn.trainers.acktr import policy_obs_shape
+
+            kind = act_space.kind if isinstance(act_space, ActionSpace) else \
+                ActionSpace.from_gym(act_space).kind
+            shape = tuple(getattr(obs_space, "shape", obs_space) or ())
+            if policy_obs_shape(shape, kind) != shape:
+                obs_space = policy_obs_shape(shape, kind)
         rows, specs = [], []
         for text in self.policy:
             policy = make_policy(text, self.algo, obs_space, act_space)

@@ -51,6 +51,27 @@ def test_params_ppo_shows_log_std_separately(capsys):
     assert (row["params"], row["log_std"], row["total"]) == (764, 6, 770)
 
 
+def test_params_acktr_counts_the_network_acktr_trains(capsys):
+    """ACKTR's continuous variant reads [obs, previous obs]: HalfCheetah's 17 observations
+    are 34 inputs (scn-16: 34*16+16 + 16*16+16 + 16*6 + 34*6+6 = 1138); its discrete variant
+    reads the observation alone."""
+    from scn.policies import count_params
+    from scn.trainers import RunSpec
+    from scn.trainers.acktr import ACKTRConfig, ContinuousACKTR
+
+    learner = ContinuousACKTR(RunSpec("HalfCheetah-v5", "scn-16", 1, 10_000), ACKTRConfig())
+    trained = count_params(learner.policy).network
+    learner.close()
+    main(["params", "--policy", "scn-16", "--algo", "acktr", "--env", "HalfCheetah-v5",
+          "--json"])
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["params"] == trained == 1138
+    main(["params", "--policy", "scn-16", "--algo", "acktr", "--obs-dim", "17", "--act-dim",
+          "6", "--discrete", "--json"])
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["params"] == 17 * 16 + 16 + 16 * 16 + 16 + 16 * 6 + 17 * 6 + 6
+
+
 def test_params_table_from_env(capsys):
     main(["params", "--policy", "scn-16", "mlp-64", "--env", "Pendulum-v1"])
     out = capsys.readouterr().out

@@ -324,15 +324,15 @@ class ContinuousACKTR:
             raise ScnError(f"ACKTR maps actions from [-1, 1] to the action bounds; {run.env_id} "
                            "has unbounded actions")
         self.obs_dim = int(space.shape[0])
-        width = self.obs_dim * (2 if cfg.prev_obs else 1)
-        self.policy = make_policy(run.policy, "acktr", (width,), action)
+        self.policy = make_policy(run.policy, "acktr",
+                                  policy_obs_shape((self.obs_dim,), action.kind, cfg), action)
         if self.policy.spec.cnn:
             raise ScnError(f"{run.policy} needs image observations; {run.env_id} has vectors")
         self.low, self.high = np.asarray(action.low), np.asarray(action.high)
         limit = env.spec.max_episode_steps if env.spec is not None else None
         self.max_len = int(limit or cfg.max_episode_steps)
         self.capacity = cfg.batch_steps + self.max_len
-        self.vf_width = width + 2 * action.dim + 2
+        self.vf_width = self.policy.obs_shape[0] + 2 * action.dim + 2
         self.filter = ZFilter((self.obs_dim,), cfg.obs_clip)
         self.rng = np.random.default_rng([run.seed, 1])
         self.episodes_started = 0
@@ -703,6 +703,16 @@ def variant_of(run: RunSpec, cfg: ACKTRConfig) -> str:
         finally:
             env.close()
     return "continuous" if kind == "box" else "discrete"
+
+
+def policy_obs_shape(obs_shape: tuple[int, ...], action_kind: str,
+                     cfg: ACKTRConfig = ACKTRConfig()) -> tuple[int, ...]:
+    """The policy network's input shape for an env's observation shape: the continuous
+    variant (a Box action space under ``variant="auto"``) reads ``[obs, previous obs]``."""
+    continuous = cfg.variant == "continuous" or (cfg.variant == "auto" and action_kind == "box")
+    if continuous and cfg.prev_obs and len(obs_shape) == 1:
+        return (2 * obs_shape[0],)
+    return tuple(obs_shape)
 
 
 def make_learner(run: RunSpec, cfg: ACKTRConfig) -> ContinuousACKTR | DiscreteACKTR:
