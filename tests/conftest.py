@@ -13,6 +13,10 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+# Ray starts task workers at niceness 15; beside the other test worker (or any other job) the
+# tests' Ray tasks would wait for CPU past their timeouts
+os.environ.setdefault("RAY_worker_niceness", "0")
+
 _CACHE_VARS = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
                "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES")
 
