@@ -75,8 +75,9 @@ class ParamsCmd:
             kind = act_space.kind if isinstance(act_space, ActionSpace) else \
                 ActionSpace.from_gym(act_space).kind
             shape = tuple(getattr(obs_space, "shape", obs_space) or ())
-            if policy_obs_shape(shape, kind) != shape:
-                obs_space = policy_obs_shape(shape, kind)
+            wide = policy_obs_shape(shape, kind)
+            if wide != shape:
+                obs_space = wide
         rows, specs = [], []
         for text in self.policy:
             policy = make_policy(text, self.algo, obs_space, act_space)
