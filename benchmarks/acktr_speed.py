@@ -16,6 +16,10 @@ steps with the curvature statistics turned off (gradient, preconditioning with t
 inverse, the trust-region clip and the momentum update: "update"), steps with statistics but
 no eigendecomposition ("curvature statistics" = their difference) and steps that also
 recompute the inverse ("inverse" = that difference, amortised over ``inverse_every``).
+
+Last, one value-net K-FAC step (all three parts) on batches of the full padded size down to 35
+rows: the part of a step that does not shrink with the batch is per-dispatch overhead, the rest
+is the arithmetic Baselines' protocol asks for.
 """
 
 from __future__ import annotations
@@ -77,31 +81,49 @@ def step_parts(loss, estimator_loss, params, batch, cfg_kwargs: dict, lr: float,
     return {"update": update, "stats": stats, "inverse": inverse / every}
 
 
+def vf_batch_of(learner: ContinuousACKTR, rows: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    return {"x": rng.standard_normal((rows, learner.vf_width), np.float32),
+            "y": rng.standard_normal(rows, np.float32), "mask": np.ones(rows, np.float32)}
+
+
+def vf_kwargs(cfg: ACKTRConfig, estimator_rows: int) -> dict:
+    return {"momentum": cfg.momentum, "estimator_rows": estimator_rows, "clip_kl": cfg.vf_kl_clip,
+            "stats_decay": cfg.vf_stats_decay, "inverse_every": cfg.vf_inverse_every}
+
+
+def vf_step_by_rows(learner: ContinuousACKTR, repeats: int) -> dict[int, float]:
+    """Seconds per value-net K-FAC step (all three parts) against the rows of its batch: what
+    is per-dispatch overhead and what grows with the batch."""
+    cfg, out = learner.cfg, {}
+    for rows in (learner.capacity, learner.capacity // 2, learner.capacity // 10, 35):
+        parts = step_parts(*learner.losses["vf"], learner.vf_params, vf_batch_of(learner, rows),
+                           vf_kwargs(cfg, min(rows, cfg.batch_steps)),
+                           cfg.vf_learning_rate * (1 - cfg.momentum), cfg.vf_damping, repeats)
+        out[rows] = sum(parts.values())
+    return out
+
+
 def acktr_split(learner: ContinuousACKTR, repeats: int) -> dict[str, float]:
     """Seconds per iteration in rollout, curvature statistics, inverse and update."""
     cfg = learner.cfg
-    from scn.policies import numpy_forward
-
-    forward = numpy_forward(learner.policy, learner.pi_params)
-    start, steps = time.perf_counter(), 0
-    while steps <= cfg.batch_steps:
-        steps += len(learner._episode(forward)["rewards"])
+    start = time.perf_counter()
+    steps = learner._rollout()[1][-1].stop
     rollout = (time.perf_counter() - start) * cfg.batch_steps / steps
     cap = learner.capacity
     rng = np.random.default_rng(0)
     pi_batch = {"obs": rng.standard_normal((cap, learner.policy.obs_shape[0]), np.float32),
+                "times": np.zeros(cap, np.float32),
                 "actions": rng.standard_normal((cap, learner.policy.action.dim), np.float32),
                 "adv": rng.standard_normal(cap, np.float32), "mask": np.ones(cap, np.float32)}
-    vf_batch = {"x": rng.standard_normal((cap, learner.vf_width), np.float32),
-                "y": rng.standard_normal(cap, np.float32), "mask": np.ones(cap, np.float32)}
+    vf_batch = vf_batch_of(learner, cap)
     common = {"momentum": cfg.momentum, "estimator_rows": cfg.batch_steps}
     pi = step_parts(*learner.losses["policy"], learner.pi_params, pi_batch,
                     {**common, "clip_kl": cfg.kl_clip, "stats_decay": cfg.stats_decay,
                      "inverse_every": cfg.inverse_every},
                     learner.step_size * (1 - cfg.momentum), cfg.damping, repeats)
     vf = step_parts(*learner.losses["vf"], learner.vf_params, vf_batch,
-                    {**common, "clip_kl": cfg.vf_kl_clip, "stats_decay": cfg.vf_stats_decay,
-                     "inverse_every": cfg.vf_inverse_every},
+                    vf_kwargs(cfg, cfg.batch_steps),
                     cfg.vf_learning_rate * (1 - cfg.momentum), cfg.vf_damping, repeats)
     n = cfg.vf_iters
     return {"rollout": rollout, "curvature statistics": pi["stats"] + n * vf["stats"],
@@ -122,6 +144,7 @@ def main() -> None:
         sps = timed_iterations({"acktr": acktr, "ppo": ppo}, args.iterations)
         print_speed(args, sps)
         split = acktr_split(acktr, args.repeats)
+        by_rows = vf_step_by_rows(acktr, args.repeats)
     finally:
         acktr.close()
         ppo.close()
@@ -130,6 +153,13 @@ def main() -> None:
     print("| --- | ---: | ---: |")
     for k, v in split.items():
         print(f"| {k} | {1e3 * v:.1f} | {100 * v / total:.0f}% |")
+    kfac_per_step = (total - split["rollout"]) / acktr.cfg.batch_steps
+    print(f"\nK-FAC parts alone per env step / PPO's whole cost per step: "
+          f"{kfac_per_step * sps['ppo']:.2f} (the ratio with a rollout that cost nothing)")
+    print("\n| value-net batch rows | ms per K-FAC step (update + statistics + inverse) |")
+    print("| ---: | ---: |")
+    for rows, sec in by_rows.items():
+        print(f"| {rows} | {1e3 * sec:.2f} |")
 
 
 def print_speed(args, sps: dict) -> None:

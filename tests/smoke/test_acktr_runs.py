@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from scn.evaluate import evaluate, load_run
@@ -91,3 +92,16 @@ def test_discrete_variant_runs(tmp_path):
     assert float(rows[0]["learning_rate"]) == 0.25 > float(rows[-1]["learning_rate"])
     policy, _ = load_run(out)
     assert len(evaluate(policy, "CartPole-v1", episodes=1).returns) == 1
+
+
+def test_locomotor_net_trains_on_episode_time(tmp_path):
+    """The Locomotor Net's oscillators read the time since the episode began, in the rollout,
+    the K-FAC losses and the saved policy alike."""
+    out = tmp_path / "loco"
+    cfg = ACKTRConfig(batch_steps=200, vf_iters=3)
+    s = train(RunSpec("InvertedPendulum-v5", "loco-2", 1, 600), cfg, str(out))
+    rows = progress_rows(out)
+    assert s.timesteps >= 600 and len(rows) >= 2
+    assert all(0 < float(r["kl"]) < 1 for r in rows), rows
+    policy, _ = load_run(out)
+    assert np.isfinite(evaluate(policy, "InvertedPendulum-v5", episodes=1).mean)

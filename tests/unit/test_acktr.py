@@ -203,6 +203,45 @@ def test_zfilter_is_baselines_running_stat():
                                np.clip((probe - f.mean) / (f.std + 1e-8), -5, 5), rtol=1e-9)
 
 
+@pytest.mark.parametrize("spec", ["scn-4", "mlp-4", "linear", "loco-2"])
+@pytest.mark.parametrize("prev_obs", [True, False])
+def test_rollout_step_is_filter_forward_sample_and_action_map(spec, prev_obs):
+    """``acktr_step``, the rollout's compiled host step, against the same step in numpy: the
+    ZFilter, the policy input ``[ob, previous ob]`` (zeros first), the policy's mean at the
+    episode time, ``mean + std * noise`` and the map from [-1, 1] to the action bounds."""
+    from scn.trainers.host_kernels import PackedPolicy, acktr_step
+
+    low, high = np.array([-3.0, 0.0]), np.array([3.0, 2.0])
+    width = 2 * OBS if prev_obs else OBS
+    policy = make_policy(spec, "acktr", (width,), ActionSpace("box", ACT, tuple(low), tuple(high)))
+    params = jax.tree.map(lambda x: x + 0.3, policy.init(jax.random.key(0)))
+    std = np.exp(np.asarray(policy.log_std(params), np.float64))
+    forward, packed = numpy_forward(policy, params), PackedPolicy(policy, params)
+    rng = np.random.default_rng(2)
+    raws, noise = rng.normal(1.0, 2.0, (5, OBS)), rng.standard_normal((5, ACT))
+    states, times = np.zeros((5, width)), np.arange(5, dtype=np.float32) * 0.05
+    means, actions = np.zeros((5, ACT)), np.zeros((5, ACT))
+    env_action, kernel_filter, reference = np.zeros(ACT, np.float32), ZFilter((OBS,), 5.0), \
+        ZFilter((OBS,), 5.0)
+    prev, interior = np.zeros(OBS), 0
+    for t in range(5):
+        acktr_step(raws[t], kernel_filter.buf, 5.0, t, t == 0, states, times, means, actions,
+                   env_action, packed.flat, packed.layout, std, noise, low, high)
+        ob = reference(raws[t])
+        state = np.concatenate([ob, prev]) if prev_obs else ob
+        prev = ob
+        mean = forward(state[None].astype(np.float32), times[t:t + 1])[0]
+        sample = mean + std * noise[t]
+        np.testing.assert_allclose(states[t], state, rtol=1e-12)
+        np.testing.assert_allclose(means[t], mean, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(actions[t], sample, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(env_action, np.clip(low + (sample + 1) * (high - low) / 2,
+                                                       low, high), rtol=1e-5, atol=1e-5)
+        interior += int(np.sum((env_action > low) & (env_action < high)))
+    np.testing.assert_allclose(kernel_filter.buf, reference.buf, rtol=1e-12)
+    assert interior > 0  # the map is tested, not only the clip
+
+
 @pytest.mark.parametrize("spec", ["scn-16", "mlp-8", "linear", "loco-4"])
 def test_saved_mean_is_the_trained_action_map(spec):
     """The saved policy's mean is ``low + (mu + 1) (high - low) / 2`` of the trained one."""

@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -44,13 +44,14 @@ from flax import serialization
 from flax.traverse_util import flatten_dict, unflatten_dict
 
 from scn.errors import ScnError
-from scn.policies import make_critic, make_policy, numpy_forward, save_policy
+from scn.policies import make_critic, make_policy, save_policy
 from scn.policies.modules import AMPLITUDE, BIAS, BODY, KERNEL, LOG_STD
 from scn.policies.policy import ActionSpace
 from scn.running_stats import RunningMeanStd
 from scn.trainers import acktr_kfac as kf
 from scn.trainers.base import Iteration, RunSpec, Trainer, check_fields
 from scn.trainers.common import explained_variance, gae, restore_layout
+from scn.trainers.host_kernels import PackedPolicy, acktr_step, zfilter
 
 
 @dataclass(frozen=True)
@@ -191,31 +192,46 @@ def discount(x: np.ndarray, gamma: float) -> np.ndarray:
     return y
 
 
+class Rows(NamedTuple):
+    """One acktr_cont batch, a row per env step (``capacity`` rows, the first ``n`` filled)."""
+
+    obs: np.ndarray  # [cap, policy input] float64: [filtered obs, previous filtered obs]
+    times: np.ndarray  # [cap] float32, seconds since the episode began (Locomotor input)
+    means: np.ndarray  # [cap, act] the policy's mean on obs
+    actions: np.ndarray  # [cap, act] the samples, in [-1, 1] units (before the action map)
+    rewards: np.ndarray  # [cap]
+
+
 class ZFilter:
     """Baselines' ``ZFilter``: ``clip((x - mean) / (std + 1e-8))`` with a running mean and std
-    (Welford, one observation at a time; std of one sample is ``|x|``, as Baselines')."""
+    (Welford, one observation ``[d]`` at a time; std of one sample is ``|x|``, as Baselines').
+
+    The statistics live in one buffer ``[mean, s, n]`` that the rollout's compiled step
+    (``host_kernels.acktr_step``) updates in place; calling the filter does the same.
+    """
 
     def __init__(self, shape: tuple[int, ...], clip: float):
-        self.n, self.mean, self.s = 0, np.zeros(shape), np.zeros(shape)
-        self.clip = clip
+        (self.size,) = shape
+        self.buf = np.zeros(2 * self.size + 1)
+        self.clip = float(clip)
+
+    @property
+    def n(self) -> int:
+        return int(self.buf[-1])
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.buf[:self.size]
 
     @property
     def std(self) -> np.ndarray:
-        return np.sqrt(self.s / (self.n - 1) if self.n > 1 else np.square(self.mean))
+        s = self.buf[self.size:2 * self.size]
+        return np.sqrt(s / (self.n - 1) if self.n > 1 else np.square(self.mean))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        # in place and without np.clip (slow on small arrays): the same arithmetic, one step
-        # of the rollout's hot loop
-        x = np.asarray(x, np.float64)
-        self.n += 1
-        if self.n == 1:
-            self.mean[...] = x
-        else:
-            delta = x - self.mean
-            self.mean += delta / self.n
-            self.s += delta * (x - self.mean)
-        z = (x - self.mean) / (self.std + 1e-8)
-        return np.minimum(np.maximum(z, -self.clip), self.clip)
+        out = np.empty(self.size)
+        zfilter(np.asarray(x, np.float64), self.buf, self.clip, out)
+        return out
 
     def as_running_mean_std(self) -> RunningMeanStd:
         """The same normalisation in ``RunningMeanStd`` form (for the policy file):
@@ -224,12 +240,10 @@ class ZFilter:
         return RunningMeanStd(self.mean.copy(), var, float(self.n))
 
     def state_dict(self) -> dict:
-        return {"n": self.n, "mean": self.mean.copy(), "s": self.s.copy()}
+        return {"n": self.n, "mean": self.mean.copy(), "s": self.buf[self.size:-1].copy()}
 
     def load_state_dict(self, d: dict) -> None:
-        self.n = int(d["n"])
-        self.mean[...] = d["mean"]
-        self.s[...] = d["s"]
+        self.buf[:] = np.concatenate([d["mean"], d["s"], [d["n"]]])
 
 
 # -- networks ----------------------------------------------------------------------------------
@@ -331,6 +345,7 @@ class ContinuousACKTR:
         self.low, self.high = np.asarray(action.low), np.asarray(action.high)
         limit = env.spec.max_episode_steps if env.spec is not None else None
         self.max_len = int(limit or cfg.max_episode_steps)
+        self.dt = float(getattr(env.unwrapped, "dt", 1.0))  # the Locomotor's time input
         self.capacity = cfg.batch_steps + self.max_len
         self.vf_width = self.policy.obs_shape[0] + 2 * action.dim + 2
         self.filter = ZFilter((self.obs_dim,), cfg.obs_clip)
@@ -351,12 +366,12 @@ class ContinuousACKTR:
         wd = cfg.weight_decay
 
         def pi_loss(params, rng, b):
-            d = policy.dist(params, b["obs"])
+            d = policy.dist(params, b["obs"], b["times"])
             return -jnp.sum(b["adv"] * d.log_prob(b["actions"]) * b["mask"]) / b["mask"].sum()
 
         def pi_fisher(params, rng, b):
             b = jax.tree.map(lambda x: x[:rows], b)
-            d = policy.dist(params, b["obs"])
+            d = policy.dist(params, b["obs"], b["times"])
             kf.register_gaussian(d.mean, d.log_std, b["actions"])
             return -jnp.mean(d.log_prob(b["actions"]))
 
@@ -373,7 +388,7 @@ class ContinuousACKTR:
             return jnp.mean(v)
 
         self.losses = {"policy": (pi_loss, pi_fisher), "vf": (vf_loss, vf_fisher)}  # benchmarks
-        pi_batch = {"obs": jnp.zeros((cap, policy.obs_shape[0])),
+        pi_batch = {"obs": jnp.zeros((cap, policy.obs_shape[0])), "times": jnp.zeros(cap),
                     "actions": jnp.zeros((cap, policy.action.dim)), "adv": jnp.zeros(cap),
                     "mask": jnp.ones(cap)}
         vf_batch = {"x": jnp.zeros((cap, self.vf_width)), "y": jnp.zeros(cap),
@@ -391,7 +406,8 @@ class ContinuousACKTR:
 
         @jax.jit
         def pi_metrics(old_params, new_params, b):
-            old, new = policy.dist(old_params, b["obs"]), policy.dist(new_params, b["obs"])
+            old = policy.dist(old_params, b["obs"], b["times"])
+            new = policy.dist(new_params, b["obs"], b["times"])
             std_o, std_n = jnp.exp(old.log_std), jnp.exp(new.log_std)
             kl = gaussian_kl(old.mean, std_o, new.mean, std_n)
             m = b["mask"]
@@ -407,40 +423,48 @@ class ContinuousACKTR:
     def start(self) -> None:
         pass
 
-    def _episode(self, forward) -> dict:
-        """One whole episode with the current policy (acktr_cont's ``rollout``)."""
-        seed = int(np.random.SeedSequence([self.run.seed, self.episodes_started]).generate_state(
-            1)[0] & 0x7FFFFFFF)
-        self.episodes_started += 1
-        std = np.exp(np.asarray(self.policy.log_std(self.pi_params), np.float64))
-        raw, _ = self.env.reset(seed=seed)
-        ob = self.filter(raw)
-        prev = np.zeros_like(ob)
-        states, actions, means, rewards = [], [], [], []
-        for _ in range(self.max_len):
-            state = np.concatenate([ob, prev]) if self.cfg.prev_obs else ob
-            mean = forward(state[None].astype(np.float32))[0].astype(np.float64)
-            ac = mean + std * self.rng.standard_normal(mean.shape)
-            states.append(state)
-            actions.append(ac)
-            means.append(mean)
-            prev = ob
-            env_ac = np.minimum(np.maximum(self.low + (ac + 1.0) * 0.5 * (self.high - self.low),
-                                           self.low), self.high)
-            raw, reward, terminated, truncated, _ = self.env.step(env_ac.astype(np.float32))
-            ob = self.filter(raw)
-            rewards.append(float(reward))
-            if terminated or truncated:  # Baselines' done: time limits end episodes too
-                break
-        n = len(rewards)
-        dist = np.concatenate([np.asarray(means), np.broadcast_to(std, (n, std.size))], 1)
-        return {"obs": np.asarray(states), "actions": np.asarray(actions), "dist": dist,
-                "rewards": np.asarray(rewards)}
+    def _rollout(self) -> tuple[Rows, list[slice]]:
+        """Whole episodes with the current policy until more than ``batch_steps`` steps are in
+        (acktr_cont's ``rollout``): the batch's rows and each episode's slice of them.
 
-    def _vf_input(self, path: dict) -> np.ndarray:
-        n = len(path["rewards"])
-        t = np.arange(n).reshape(-1, 1) / 10.0
-        return np.concatenate([path["obs"], path["dist"], t, np.ones((n, 1))], 1)
+        The host's work between two env steps is one compiled call (``acktr_step``: filter,
+        policy input, forward, sample, action map); the sampling noise of the whole batch is
+        drawn at once.
+        """
+        cap, act = self.capacity, self.policy.action.dim
+        packed = PackedPolicy(self.policy, self.pi_params)
+        std = np.exp(np.asarray(self.policy.log_std(self.pi_params), np.float64))
+        rows = Rows(np.zeros((cap, self.policy.obs_shape[0])), np.zeros(cap, np.float32),
+                    np.zeros((cap, act)), np.zeros((cap, act)), np.zeros(cap))
+        noise = self.rng.standard_normal((cap, act))
+        env_action = np.zeros(act, np.float32)
+        zbuf, clip = self.filter.buf, self.filter.clip
+        episodes, row = [], 0
+        while row <= self.cfg.batch_steps:
+            seed = np.random.SeedSequence([self.run.seed, self.episodes_started])
+            self.episodes_started += 1
+            raw, _ = self.env.reset(seed=int(seed.generate_state(1)[0] & 0x7FFFFFFF))
+            start = row
+            for t in range(self.max_len):
+                rows.times[row] = t * self.dt
+                acktr_step(raw, zbuf, clip, row, t == 0, rows.obs, rows.times, rows.means,
+                           rows.actions, env_action, packed.flat, packed.layout, std, noise,
+                           self.low, self.high)
+                raw, reward, terminated, truncated, _ = self.env.step(env_action)
+                rows.rewards[row] = reward
+                row += 1
+                if terminated or truncated:  # Baselines' done: time limits end episodes too
+                    break
+            self.filter(raw)  # acktr_cont filters the episode's last observation too
+            episodes.append(slice(start, row))
+        return rows, episodes
+
+    def _vf_input(self, rows: Rows, episodes: list[slice], std: np.ndarray) -> np.ndarray:
+        """The value net's input: [policy input, action mean, std, step / 10, 1] per row."""
+        n = episodes[-1].stop
+        t = np.concatenate([np.arange(e.stop - e.start) for e in episodes]) / 10.0
+        return np.concatenate([rows.obs[:n], rows.means[:n], np.broadcast_to(std, (n, std.size)),
+                               t[:, None], np.ones((n, 1))], 1)
 
     def _pad(self, x: np.ndarray) -> jnp.ndarray:
         out = np.zeros((self.capacity, *x.shape[1:]), np.float32)
@@ -449,23 +473,17 @@ class ContinuousACKTR:
 
     def iterate(self, iteration: int) -> Iteration:
         cfg = self.cfg
-        forward = numpy_forward(self.policy, self.pi_params)
-        paths, steps, episodes = [], 0, []
-        while steps <= cfg.batch_steps:
-            path = self._episode(forward)
-            paths.append(path)
-            steps += len(path["rewards"])
-            episodes.append((steps, float(path["rewards"].sum()), len(path["rewards"])))
-        n = steps
+        std = np.exp(np.asarray(self.policy.log_std(self.pi_params), np.float64))
+        rows, paths = self._rollout()
+        n = paths[-1].stop
+        episodes = [(e.stop, float(rows.rewards[e].sum()), e.stop - e.start) for e in paths]
         mask = self._pad(np.ones(n))
-        x = np.concatenate([self._vf_input(p) for p in paths])
-        x_pad = self._pad(x)
+        x_pad = self._pad(self._vf_input(rows, paths, std))
         vpred = np.asarray(self._vf_predict(self.vf_params, x_pad))[:n].astype(np.float64)
-        advs, vtargs, at = [], [], 0
-        for p in paths:
-            r = p["rewards"]
-            v = np.append(vpred[at:at + len(r)], 0.0)  # every episode ends (Baselines' done)
-            at += len(r)
+        advs, vtargs = [], []
+        for e in paths:
+            r = rows.rewards[e]
+            v = np.append(vpred[e], 0.0)  # every episode ends (Baselines' done)
             vtargs.append(discount(r, cfg.gamma))
             advs.append(discount(r + cfg.gamma * v[1:] - v[:-1], cfg.gamma * cfg.gae_lambda))
         y = np.concatenate(vtargs)
@@ -482,9 +500,9 @@ class ContinuousACKTR:
         vnew = np.asarray(self._vf_predict(self.vf_params, x_pad))[:n]
         ev_after = float(explained_variance(jnp.asarray(vnew), jnp.asarray(y)))
         std_adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        pi_batch = {"obs": self._pad(np.concatenate([p["obs"] for p in paths])),
-                    "actions": self._pad(np.concatenate([p["actions"] for p in paths])),
-                    "adv": self._pad(std_adv), "mask": mask}
+        pi_batch = {"obs": self._pad(rows.obs[:n]), "times": self._pad(rows.times[:n]),
+                    "actions": self._pad(rows.actions[:n]), "adv": self._pad(std_adv),
+                    "mask": mask}
         old = jax.tree.map(jnp.copy, self.pi_params)  # kfac-jax donates the params it steps
         step_size = self.step_size
         self._key, k = jax.random.split(self._key)

@@ -7,7 +7,8 @@ call, ``host_step``, on a ``Rollout``'s preallocated buffers: scale the step's r
 ``VecNormalize``: divide by the running std of the discounted return, clip), normalise the new
 observation with running statistics updated in place (``host_observe``), and sample the next
 action from the policy (``host_act``; ``PackedPolicy``: a vector policy's params in one buffer).
-Categorical heads take a second call (``host_act_categorical``).
+Categorical heads take a second call (``host_act_categorical``). ACKTR's continuous rollout
+(one env, whole episodes, Baselines' ``ZFilter``) has its own step, ``acktr_step``.
 
 The pieces compute what ``numpy_forward`` and ``scn.running_stats`` (the owner of the
 VecNormalize semantics: ``observe``, ``scale_reward``) compute, tested to float rounding. CNN
@@ -350,3 +351,53 @@ def host_step(t, raw_obs, reward, done, obs, times, noise, actions, env_actions,
                  settings)
     if t + 1 < actions.shape[0]:
         host_act(t + 1, obs, times, noise, actions, env_actions, flat, layout, low, high)
+
+
+# -- ACKTR's continuous rollout (Baselines' acktr_cont: one env, whole episodes) -----------------
+@numba.njit(cache=True)
+def zfilter(raw, buf, clip, out):
+    """Baselines' ``ZFilter`` on one observation, in place: add ``raw [d]`` to the running
+    statistics ``buf = [mean (d), s (d), n]`` (Welford) and write
+    ``clip((raw - mean) / (std + 1e-8))`` into ``out [d]`` (the std of a single sample is
+    ``|mean|``, as Baselines' ``RunningStat``)."""
+    d = raw.shape[0]
+    n = buf[2 * d] + 1.0
+    buf[2 * d] = n
+    for i in range(d):
+        x = np.float64(raw[i])
+        if n == 1.0:
+            buf[i] = x
+        else:
+            delta = x - buf[i]
+            buf[i] += delta / n
+            buf[d + i] += delta * (x - buf[i])
+        std = math.sqrt(buf[d + i] / (n - 1.0)) if n > 1.0 else abs(buf[i])
+        out[i] = min(max((x - buf[i]) / (std + 1e-8), -clip), clip)
+
+
+@numba.njit(cache=True)
+def acktr_step(raw, buf, clip, row, first, states, times, means, actions, env_action, flat,
+               layout, std, noise, low, high):
+    """Row ``row`` of an acktr_cont batch from the raw observation ``raw`` of an episode's
+    step: ``states[row]`` = [``zfilter(raw)``, the previous step's filtered observation (zeros at
+    the episode's ``first`` step)] (just the first half for a policy without the previous
+    observation), ``means[row]`` the policy's mean on it (float32 forward, ``times[row]`` for the
+    Locomotor), ``actions[row] = mean + std * noise[row]`` and ``env_action`` that sample mapped
+    from [-1, 1] to ``[low, high]`` and clipped there."""
+    d = raw.shape[0]
+    width = states.shape[1]
+    zfilter(raw, buf, clip, states[row, :d])
+    if width > d:
+        for i in range(d):
+            states[row, d + i] = 0.0 if first else states[row - 1, i]
+    x = np.empty((1, width), np.float32)
+    for i in range(width):
+        x[0, i] = states[row, i]
+    out = np.empty((1, layout[5]), np.float32)
+    _forward(x, times[row:row + 1], flat, layout, out)
+    for j in range(out.shape[1]):
+        mean = np.float64(out[0, j])
+        a = mean + std[j] * noise[row, j]
+        means[row, j] = mean
+        actions[row, j] = a
+        env_action[j] = min(max(low[j] + (a + 1.0) * 0.5 * (high[j] - low[j]), low[j]), high[j])
