@@ -1,6 +1,6 @@
 """Markdown table of PPO runs under a directory, finished or not, from their episodes.csv.
 
-Usage: python scripts/bullet_runs_table.py RUNS_DIR [CUTOFF_STEPS]
+Usage: python scripts/bullet_runs_table.py RUNS_DIR [CUTOFF_STEPS]   (a runs dir or an archive)
 One row per run: env steps reached, final reward (mean return of the last 100 training episodes)
 and average episodic reward (mean over every training episode), both over the whole run and, with
 CUTOFF_STEPS, over the episodes that ended by that step (to compare runs that got different
@@ -9,12 +9,13 @@ budgets at the same one).
 
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from scn.rundir import last_progress_timesteps, read_episodes
 
 
 def _metrics(returns: np.ndarray) -> tuple[float, float]:
@@ -30,15 +31,11 @@ def main(root: str, cutoff: int | None = None) -> None:
     for cfg in sorted(Path(root).rglob("config.json")):
         run = cfg.parent
         config = json.loads(cfg.read_text())
-        with open(run / "episodes.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        steps = np.array([int(r["timesteps"]) for r in rows])
-        returns = np.array([float(r["return"]) for r in rows])
-        if not rows:
+        steps, returns = read_episodes(run, tolerate_torn_tail=True)
+        if not len(returns):
             continue
         status = "finished" if (run / "summary.json").exists() else "stopped"
-        with open(run / "progress.csv", newline="") as f:
-            reached = int(list(csv.DictReader(f))[-1]["timesteps"])  # the last iteration's end
+        reached = last_progress_timesteps(run)  # the last iteration's end
         final, avg = _metrics(returns)
         line = (f"| {config['env_id']} | {config['policy']} | {config['seed']} | {status} "
                 f"| {reached:,} | {final:.0f} | {avg:.0f} |")

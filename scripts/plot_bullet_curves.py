@@ -2,12 +2,12 @@
 runs only): one panel per env, one line per run, binned as the report bins them.
 
 Usage: python scripts/plot_bullet_curves.py RUNS_DIR OUT.png [ENV_ID=RANDOM_RETURN ...]
+(RUNS_DIR: a runs directory or a results archive)
 Each ``ENV_ID=VALUE`` draws a dashed line at a baseline (e.g. the random policy's mean return).
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from collections import defaultdict
@@ -17,10 +17,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 
 from scn.experiments.metrics import learning_curve, timestep_grid
 from scn.experiments.report.labels import task_name
+from scn.rundir import read_episodes
 
 COLOURS = {"scn-16": "tab:blue", "mlp-64": "tab:orange"}
 
@@ -29,16 +29,14 @@ def main(root: str, out: str, baselines: dict[str, float]) -> None:
     runs = defaultdict(list)
     for cfg in sorted(Path(root).rglob("config.json")):
         config = json.loads(cfg.read_text())
-        with open(cfg.parent / "episodes.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        if rows:
-            runs[config["env_id"]].append((config["policy"], config["seed"], rows))
+        steps, returns = read_episodes(cfg.parent, tolerate_torn_tail=True)
+        if len(returns):
+            runs[config["env_id"]].append((config["policy"], config["seed"], steps, returns))
     envs = sorted(runs)
     fig, axes = plt.subplots(1, len(envs), figsize=(5.5 * len(envs), 4), squeeze=False)
     for ax, env_id in zip(axes[0], envs, strict=True):
-        for policy, seed, rows in sorted(runs[env_id], key=lambda r: (r[0] != "scn-16", r[1])):
-            steps = np.array([float(r["timesteps"]) for r in rows])
-            returns = np.array([float(r["return"]) for r in rows])
+        for policy, seed, steps, returns in sorted(runs[env_id],
+                                                   key=lambda r: (r[0] != "scn-16", r[1])):
             edges = timestep_grid(steps[-1], 50)
             ax.plot(edges[1:], learning_curve(steps, returns, edges), lw=1.5,
                     color=COLOURS.get(policy), ls="-" if seed == 1 else "--",
