@@ -59,6 +59,7 @@ def test_es_jax_evaluator_run(tmp_path, scn_cli):
     assert s["timesteps"] >= 3000 and s["episodes"] % 8 == 0
 
 
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_gymnasium_backend_trains_a_driving_env(tmp_path, scn_cli):
     out = tmp_path / "gym"
     res = scn_cli("train", "--env", ENV, "--policy", "mlp-64", "--total-timesteps", "256",

@@ -47,6 +47,7 @@ def test_process_evaluator_matches_serial(serial_run, tmp_path):
     assert_same_run(serial_run, out)
 
 
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_ray_evaluator_matches_serial_despite_a_worker_death(serial_run, tmp_path, monkeypatch):
     pytest.importorskip("ray")
     import ray

@@ -45,9 +45,9 @@ def reference(tmp_path_factory, scn_cli):
     "config.json:1",  # nothing is left: started again
     "episodes.csv:3",  # a torn CSV row after the first checkpoint
     "latest.ckpt:3",  # latest.ckpt renamed to latest-1.ckpt, the new one half written
-    "final.ckpt:1",
-    "policy.scn:1",
-    "summary.json:1",
+    # the other files' writes, in CI's second pass (pyproject.toml)
+    *(pytest.param(f, marks=pytest.mark.slow) for f in ("final.ckpt:1", "policy.scn:1",
+                                                        "summary.json:1")),
 ])
 def test_killed_at_a_write_then_resumed_is_identical(reference, tmp_path, scn_cli, fault):
     out = tmp_path / "run"

@@ -246,6 +246,7 @@ def test_eval_of_missing_run(tmp_path, scn_cli):
     assert res.returncode == 2 and "not a run directory" in res.stderr
 
 
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_envpool_backend_trains_and_resumes(tmp_path):
     pytest.importorskip("envpool")
     out = tmp_path / "envpool"

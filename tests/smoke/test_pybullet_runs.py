@@ -31,7 +31,7 @@ def test_ppo_train_and_eval(env_id, roboschool_assets, tmp_path, capsys, monkeyp
     assert len(res["returns"]) == 2 and all(isinstance(r, float) for r in res["returns"])
 
 
-@pytest.mark.parametrize("evaluator", ["serial", "process"])
+@pytest.mark.parametrize("evaluator", ["serial", pytest.param("process", marks=pytest.mark.slow)])
 def test_es_train(evaluator, roboschool_assets, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("SCN_COMPILATION_CACHE", "0")
     out = tmp_path / "run"
@@ -49,6 +49,7 @@ def test_bench_env(roboschool_assets, capsys):
         assert r["env_id"] == env_id and r["steps"] == 50 and r["steps_per_second"] > 0
 
 
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_killed_run_resumes_exactly(roboschool_assets, tmp_path, scn_cli, sigkill_after_rows):
     """Resumption rebuilds the PyBullet state by replaying the episode's actions from its seed."""
     args = ["train", "--env", "HopperBulletEnv-v0", "--policy", "scn-4", "--seed", "2",

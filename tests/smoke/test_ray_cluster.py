@@ -28,6 +28,7 @@ from pathlib import Path
 import pytest
 
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.slow  # two Ray nodes: CI's second pass (pyproject.toml)
 
 import scn  # noqa: E402
 from scn.errors import ScnError  # noqa: E402

@@ -233,6 +233,7 @@ def test_evaluations_written_once_with_the_report_fields(killed_and_rerun):
     assert again.evals_skipped == 3 and again.evals_written == 0
 
 
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_experiment_run_learned_structure(tmp_path, env, scn_cli):
     out = tmp_path / "ls"
     res = scn_cli("experiment", "run", "learned-structure", "--envs", ENV, "--seeds", "1",
@@ -259,6 +260,7 @@ def test_experiment_run_learned_structure(tmp_path, env, scn_cli):
 
 
 # -- the Ray executor --------------------------------------------------------------------------
+@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_ray_executor_local_instance(tmp_path, env, scn_cli):
     pytest.importorskip("ray")
     out = tmp_path / "ray"

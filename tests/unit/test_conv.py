@@ -20,8 +20,10 @@ def _xla(x, w, s):
 CASES = [(84, 4, 8, 8, 4), (20, 8, 16, 4, 2), (9, 16, 8, 3, 1), (23, 2, 3, 4, 2)]
 
 
+# the first case and the space-to-depth method in the default run, the rest in CI's second pass
 @pytest.mark.parametrize(("method", "size", "cin", "feat", "k", "s"),
-                         [("patches", *c) for c in CASES] + [("s2d-conv", *CASES[0])])
+                         [("patches", *CASES[0]), ("s2d-conv", *CASES[0])]
+                         + [pytest.param("patches", *c, marks=pytest.mark.slow) for c in CASES[1:]])
 def test_lowered_conv_matches_lax_conv(method, size, cin, feat, k, s):
     kx, kw, kg = jax.random.split(jax.random.key(0), 3)
     x = jax.random.normal(kx, (2, size, size + 1, cin))
