@@ -49,7 +49,6 @@ def test_bench_env(roboschool_assets, capsys):
         assert r["env_id"] == env_id and r["steps"] == 50 and r["steps_per_second"] > 0
 
 
-@pytest.mark.slow  # CI's second pass (pyproject.toml)
 def test_killed_run_resumes_exactly(roboschool_assets, tmp_path, scn_cli, sigkill_after_rows):
     """Resumption rebuilds the PyBullet state by replaying the episode's actions from its seed."""
     args = ["train", "--env", "HopperBulletEnv-v0", "--policy", "scn-4", "--seed", "2",
