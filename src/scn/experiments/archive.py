@@ -91,15 +91,17 @@ def _same(target: Path, files: dict[str, bytes]) -> bool:
 
 
 def _merge_manifests(old: dict, new: dict) -> dict:
-    """Cells and evaluations of both, by path (the newer entry wins); the experiment name when
-    both agree."""
+    """Cells and evaluations of both, by path (the newer entry wins); the experiment names of
+    both, in the order they were archived (``"scn-vs-mlp+robustness"``, as a runs directory
+    shared by several sets names them), so that a report on the archive says what it holds."""
     merged = dict(old)
     for key in ("cells", "evaluations"):
         by_path = {e["path"]: e for e in old.get(key, [])}
         by_path.update({e["path"]: e for e in new.get(key, [])})
         merged[key] = [by_path[p] for p in sorted(by_path)]
-    if old.get("experiment") != new.get("experiment"):
-        merged["experiment"] = "archive"
+    names = [n for doc in (old, new) for n in (doc.get("experiment") or "").split("+") if n]
+    if names:
+        merged["experiment"] = "+".join(dict.fromkeys(names))
     return merged
 
 
