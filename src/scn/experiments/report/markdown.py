@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import span, task_name
+from scn.experiments.report.labels import policy_order, span, task_name
 from scn.experiments.report.load import THETA, Inventory
 from scn.experiments.report.rows import (
     AblationRow,
@@ -165,19 +165,40 @@ def section_curves(algos: list[str]) -> str:
     return text
 
 
+def robustness_tally(rows: list[RobustnessRow], baseline: str = "mlp-64") -> str:
+    """One line per SCN label: in how many (env, algo, noise, std > 0) cells it degrades less
+    than ``baseline`` (the paper's Figure 6 claim, counted)."""
+    deg: dict[tuple, dict[str, float]] = defaultdict(dict)  # cell -> policy -> degradation
+    for r in rows:
+        if r.noise_std > 0:
+            deg[(r.env_id, r.algo, r.noise, r.noise_std)][r.policy] = r.degradation_percent
+    lines = []
+    for scn in sorted({p for by in deg.values() for p in by if p.startswith("scn-")},
+                      key=policy_order):
+        cells = [by for by in deg.values() if scn in by and baseline in by]
+        if not cells:
+            continue
+        less = [by for by in cells if by[scn] < by[baseline]]
+        lines.append(f"{scn.upper()} degrades less than {baseline.upper()} in {len(less)} of "
+                     f"{len(cells)} (env, algo, noise, std > 0) cells.")
+    return "\n".join(lines)
+
+
 def section_robustness(rows: list[RobustnessRow]) -> str:
     top = {(r.env_id, r.algo, r.noise): r.noise_std  # the largest std per panel
            for r in sorted(rows, key=lambda r: r.noise_std)}
     table = [(r.env_id, r.algo, r.noise, _num(r.noise_std, 3), r.policy, r.seeds,
               _pm(r.mean_return, r.std_return), _num(r.degradation_percent))
              for r in rows if r.noise_std == top[(r.env_id, r.algo, r.noise)]]
+    tally = robustness_tally(rows)
     return ("## 4. Robustness\n\nMean test return of the full policy (mean of each seed's "
             "evaluation, band ± 1 std over seeds) against the std of Gaussian noise added at "
             "test time to the actions or to the observations; std 0 is the noise-free "
             "evaluation. Degradation = 100 (R(0) - R(std)) / |R(0)|. All levels: "
-            "`robustness.csv`.\n\n![robustness](robustness.png)\n\nAt the largest noise "
-            "level:\n\n" + _md_table(["env", "algo", "noise", "std", "policy", "seeds",
-                                      "return", "degradation %"], table))
+            "`robustness.csv`.\n\n![robustness](robustness.png)\n\n"
+            + (tally + "\n\n" if tally else "") + "At the largest noise level:\n\n"
+            + _md_table(["env", "algo", "noise", "std", "policy", "seeds", "return",
+                         "degradation %"], table))
 
 
 def section_ablation(rows: list[AblationRow]) -> str:
