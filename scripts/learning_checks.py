@@ -38,7 +38,7 @@ def main(root: str) -> None:
         out = root_dir / f"ppo-{policy}"
         train(RunSpec(ENV, policy, 1, 40960, checkpoint_every=100), PPOConfig(), str(out))
         report(f"PPO {policy}, seed 1", out, "ep_return_mean")
-    for policy, population, seed, steps in (("linear", 20, 1, 150_000),
+    for policy, population, seed, steps in (("linear", 20, 1, 250_000),
                                             ("scn-16", 40, 2, 250_000)):
         out = root_dir / f"es-{policy}"
         train(RunSpec(ENV, policy, seed, steps, checkpoint_every=100),

@@ -1,8 +1,8 @@
 """OpenAI-ES with the paper's sigma 0.1 and lr 0.01 solves InvertedPendulum-v5 (max 1000).
 
 Measured on the development machine (docs/results.md): linear reaches 1000 with its unperturbed
-policy by ~72k steps (population 20, seed 1), scn-16 by ~215k (population 40, seed 2). Threshold:
-the final deterministic policy averages at least 900 over 5 evaluation episodes.
+policy by ~141k steps (population 20, seed 1), scn-16 by ~91k (population 40, seed 2); each runs
+250k. Threshold: the final deterministic policy averages at least 900 over 5 evaluation episodes.
 """
 
 import pytest
@@ -13,7 +13,7 @@ from scn.trainers.es import ESConfig
 
 
 @pytest.mark.parametrize(("policy", "population", "seed", "steps"),
-                         [("linear", 20, 1, 150_000), ("scn-16", 40, 2, 250_000)])
+                         [("linear", 20, 1, 250_000), ("scn-16", 40, 2, 250_000)])
 def test_es_solves_inverted_pendulum(tmp_path, policy, population, seed, steps):
     out = tmp_path / policy
     train(RunSpec("InvertedPendulum-v5", policy, seed, steps, checkpoint_every=100),

@@ -66,8 +66,10 @@ DRIVING_PPO = PPOConfig(num_envs=256, num_steps=32, num_minibatches=4, update_ep
 # ES on the driving envs: the paper's sigma and learning rate, inside XLA, and 120 members (60
 # pairs) per generation: every member plays one episode of random traffic, so the fitness is
 # noisy. Seed-2 evaluations with 60 / 120 members: merge SCN-16 9 / 134, left turn SCN-16
-# 47 / 71, MLP-64 37 / 50 (30 members: merge -48).
-DRIVING_ES = ESConfig(population=120)
+# 47 / 71, MLP-64 37 / 50 (30 members: merge -48). Observation statistics from 1% of the
+# rollouts, the default when these settings were chosen and the driving results were measured
+# (the MuJoCo default became every rollout later; untried on driving).
+DRIVING_ES = ESConfig(population=120, obs_norm_prob=0.01)
 # the paper's Table 3: the 60 games Gym listed early in 2018, Baselines' NoFrameskip-v4 ids
 ATARI_ENVS: tuple[str, ...] = tuple(game_id(g) for g in GAMES)
 # SCN-8 vs Baselines' CnnPolicy (MLP-512), and the ablation MLP-8, all on the Nature-CNN trunk

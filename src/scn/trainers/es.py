@@ -4,9 +4,9 @@ As es-starter (openai/evolution-strategies-starter) runs it. Each generation: dr
 seed and one episode seed per mirrored pair; an evaluator plays one episode for each member
 ``theta +- sigma eps_i`` (perturbations regenerated from seeds, never shipped), with Gaussian
 action noise of std 0.01 (es-starter's MuJoCo configurations); returns are centered-ranked
-jointly; the ES gradient feeds Adam together with an L2 term; observation statistics from a
-random 1% of the rollouts are merged into the normaliser that the next generation uses, whose
-std is floored at 0.1 (es-starter's ``sqrt(max(var, 1e-2))``). The unperturbed policy plays one
+jointly; the ES gradient feeds Adam together with an L2 term; observation statistics from the
+rollouts are merged into the normaliser that the next generation uses, whose std is floored at
+0.1 (es-starter's ``sqrt(max(var, 1e-2))``). The unperturbed policy plays one
 extra noise-free episode per generation (``theta_return``, es-starter's eval rollouts), logged
 and never used for the update, and at the end of the run ``final_eval_episodes`` more
 (``summary.json``'s ``theta_eval``). The budget counts the population's env steps only.
@@ -80,7 +80,7 @@ that training draws."""
 @dataclass(frozen=True)
 class ESConfig:
     """OpenAI-ES hyperparameters; defaults are the paper's (sigma 0.1, lr 0.01, 30 workers with one
-    mirrored pair each) and Salimans et al.'s (Adam, L2 0.005, obs statistics from 1% of rollouts).
+    mirrored pair each) and es-starter's (Adam, L2 0.005, action noise 0.01, obs std floor 0.1).
     """
 
     population: int = 60
@@ -91,8 +91,11 @@ class ESConfig:
     """Adam step size on the ES gradient."""
     l2_coef: float = 0.005
     """L2 coefficient added to the (negated) ES gradient."""
-    obs_norm_prob: float = 0.01
-    """Probability that a member's rollout contributes to the observation statistics."""
+    obs_norm_prob: float = 1.0
+    """Probability that a member's rollout contributes to the observation statistics. es-starter
+    records 1% of a generation of at least 10,000 episodes, so at least 100 episodes a generation;
+    of our 60 members 1% would be 0.6 and the normaliser would stay at its start for most of a
+    run (docs/results.md), so every rollout contributes."""
     obs_clip: float = 5.0
     """Clip normalised observations to +-obs_clip."""
     obs_min_var: float = 1e-2
