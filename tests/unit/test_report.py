@@ -281,6 +281,20 @@ def test_learned_structure(report):
     assert pseudo["reference"] == "scn-16" and float(pseudo["percent"]) == pytest.approx(10.0)
 
 
+def test_learned_structure_compares_the_seeds_both_sides_have(tmp_path):
+    """An archive holds SCN-16's noise-free evaluations for seeds 1-3 (from the robustness set)
+    but the pseudo-SCN of seed 1 only: the pseudo-SCN / SCN percentage is of seed 1's SCN."""
+    from scn.experiments.report.tables import learned_structure_rows
+
+    for seed, mean in ((1, 100.0), (2, 300.0), (3, 500.0)):
+        write_eval(tmp_path, "EnvA-v0", "scn-16", seed, mean)
+    write_eval(tmp_path, "EnvA-v0", "pseudo-scn-16", 1, 50.0)
+    pseudo = next(r for r in learned_structure_rows(load_inventory(tmp_path))
+                  if r.test == "pseudo-SCN / SCN")
+    assert (pseudo.subject_seeds, pseudo.reference_seeds) == (1, 1)
+    assert (pseudo.reference_mean, pseudo.percent) == (100.0, pytest.approx(50.0))
+
+
 def test_aggregates(report):
     _, out, _, _ = report
     rows = read_csv(out / "aggregates.csv")

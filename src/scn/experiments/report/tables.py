@@ -217,7 +217,9 @@ def _structure_tests(labels: Iterable[str],
 def learned_structure_rows(inv: Inventory) -> list[StructureRow]:
     """Section 6 (noise-free evaluations): SCN-L as % of the Linear policy, SCN-N as % of the
     ablation MLP, pseudo-SCN (trained Linear + trained MLP, summed) as % of SCN; per-seed means
-    are averaged first, then ``percent_of(subject, reference)``."""
+    are averaged first, over the seeds both sides have where they share any (an archive may hold
+    more seeds of SCN's full policy than of the tests), then ``percent_of(subject,
+    reference)``."""
     clean = [e for e in inv.evals if e.noise == "none"]
     pick: dict[tuple, dict[int, float]] = defaultdict(dict)
     for e in clean:
@@ -229,8 +231,12 @@ def learned_structure_rows(inv: Inventory) -> list[StructureRow]:
             sv = pick.get((env_id, algo, subj, smod))
             if not sv:
                 continue
+            rv = pick.get((env_id, algo, ref, rmod), {})
+            common = sv.keys() & rv.keys()
+            if common:
+                sv, rv = ({k: v for k, v in d.items() if k in common} for d in (sv, rv))
             s_ms = metrics.mean_std(list(sv.values()))
-            r_ms = metrics.mean_std(list(pick.get((env_id, algo, ref, rmod), {}).values()))
+            r_ms = metrics.mean_std(list(rv.values()))
             out.append(StructureRow(
                 env_id, algo, test, subj if smod == "full" else f"{subj} [{smod}]", s_ms.n,
                 s_ms.mean, ref, r_ms.n, r_ms.mean, metrics.percent_of(s_ms.mean, r_ms.mean)))
