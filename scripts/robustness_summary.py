@@ -1,8 +1,8 @@
 """SCN-16 against MLP-64 under test-time noise, from a report's ``robustness.csv``.
 
 Prints, per env, noise kind and std, both policies' mean return and degradation (100 (R(0) -
-R(std)) / |R(0)|, ``scn report``'s definition), and counts the cells where SCN-16 degrades
-less: the comparison docs/results.md quotes for the paper's Figure 6.
+R(std)) / |R(0)|, ``scn report``'s definition), then the report's own count of the cells where
+SCN-16 degrades less: the comparison docs/results.md quotes for the paper's Figure 6.
 
     python scripts/robustness_summary.py REPORT_DIR/robustness.csv
 """
@@ -14,27 +14,31 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+from scn.experiments.report.markdown import robustness_tally
+from scn.experiments.report.rows import RobustnessRow
+
 
 def main(path: str) -> None:
-    cells: dict[tuple, dict[str, tuple[float, float]]] = defaultdict(dict)
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            key = (r["env_id"], r["algo"], r["noise"], float(r["noise_std"]))
-            cells[key][r["policy"]] = (float(r["mean_return"]), float(r["degradation_percent"]))
+        rows = [RobustnessRow(r["env_id"], r["algo"], r["policy"], r["noise"],
+                              float(r["noise_std"]), int(r["seeds"]), float(r["mean_return"]),
+                              float(r["std_return"]), float(r["degradation_percent"]))
+                for r in csv.DictReader(f)]
+    cells: dict[tuple, dict[str, RobustnessRow]] = defaultdict(dict)
+    for r in rows:
+        if r.noise_std > 0:
+            cells[(r.env_id, r.algo, r.noise, r.noise_std)][r.policy] = r
     print("| env | algo | noise | std | SCN-16 return | SCN-16 degr. % | MLP-64 return "
           "| MLP-64 degr. % |")
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
-    less = total = 0
     for key in sorted(cells):
         pair = cells[key]
-        if key[3] == 0 or not {"scn-16", "mlp-64"} <= pair.keys():
-            continue
-        (rs, ds), (rm, dm) = pair["scn-16"], pair["mlp-64"]
-        print(f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {rs:.0f} | {ds:.1f} | {rm:.0f} "
-              f"| {dm:.1f} |")
-        total += 1
-        less += ds < dm
-    print(f"\nSCN-16 degrades less than MLP-64 in {less} of {total} (env, noise, std) cells")
+        if {"scn-16", "mlp-64"} <= pair.keys():
+            s, m = pair["scn-16"], pair["mlp-64"]
+            print(f"| {key[0]} | {key[1]} | {key[2]} | {key[3]:g} | {s.mean_return:.0f} "
+                  f"| {s.degradation_percent:.1f} | {m.mean_return:.0f} "
+                  f"| {m.degradation_percent:.1f} |")
+    print("\n" + robustness_tally([r for r in rows if r.policy in ("scn-16", "mlp-64")]))
 
 
 if __name__ == "__main__":
