@@ -47,8 +47,9 @@ def main() -> None:
     for run in args.runs:
         policy, config = load_run(run)
         env_id = config["env_id"]
-        cells = [f"{np.mean(evaluate(policy, env_id, args.episodes, action_noise=s, seed=args.seed).returns):.0f}"
-                 for s in stds]
+        returns = [evaluate(policy, env_id, args.episodes, action_noise=s, seed=args.seed).returns
+                   for s in stds]
+        cells = [f"{np.mean(r):.0f}" for r in returns]
         print(f"| {run} | {mean_abs_action(policy, env_id, args.seed):.3f} | "
               + " | ".join(cells) + " |", flush=True)
 
