@@ -298,9 +298,11 @@ def test_learned_structure_compares_the_seeds_both_sides_have(tmp_path):
 def test_aggregates(report):
     _, out, _, _ = report
     rows = read_csv(out / "aggregates.csv")
-    # normalised finals, EnvA min-max 50..500: scn 250/450, 450/450; EnvB 90..140: scn 0, 0.4
+    # normalised finals over the aggregated policies' runs (scn-16, mlp-64; linear and mlp-16,
+    # at 50-140, are not aggregated and do not lower EnvA's bounds): EnvA 200..500: scn 1/3, 1;
+    # EnvB 90..140: scn 0, 0.4; the IQM of four scores is the mean of the middle two
     iqm = row(rows, metric="IQM", policy="scn-16")
-    assert float(iqm["estimate"]) == pytest.approx((0.4 + 250 / 450) / 2)
+    assert float(iqm["estimate"]) == pytest.approx((1 / 3 + 0.4) / 2)
     assert float(iqm["ci_low"]) <= float(iqm["estimate"]) <= float(iqm["ci_high"])
     assert iqm["envs"] == "2" and iqm["runs_per_env"] == "2"
     poi = row(rows, metric="P(improvement)", policy="scn-16 > mlp-64")

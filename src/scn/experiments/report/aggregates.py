@@ -1,9 +1,10 @@
 """Section 7: IQM and probability of improvement across envs, with bootstrap intervals.
 
-Scores: each finished run's final reward, min-max normalised per (env, algo) over all finished
-runs there, so that every env weighs the same. rliable needs a ``[runs, envs]`` matrix, so each
-env contributes its lowest-seeded ``k`` runs, ``k`` the fewest any env has; the rows say ``k``
-and how many there were.
+Scores: each finished run's final reward, min-max normalised per (env, algo) over the finished
+runs of the policies the section aggregates there (every seed), so that every env weighs the
+same; runs of other policies (a Linear ablation, an env-specific size) do not move the bounds.
+rliable needs a ``[runs, envs]`` matrix, so each env contributes its lowest-seeded ``k`` runs,
+``k`` the fewest any env has; the rows say ``k`` and how many there were.
 """
 
 from __future__ import annotations
@@ -21,10 +22,14 @@ from scn.experiments.report.rows import AggregateRow, TrainingRow
 Scores = tuple[np.ndarray, int, int]  # normalised [k, envs], k, runs available
 
 
-def _scorer(runs: list[Run], envs: list[str]) -> Callable[[dict[str, str]], Scores]:
-    """Scores of a subject given as the label it has in each env."""
-    bounds = {e: (min(r.final for r in runs if r.env_id == e),
-                  max(r.final for r in runs if r.env_id == e)) for e in envs}
+def _scorer(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
+            ) -> Callable[[dict[str, str]], Scores]:
+    """Scores of a subject given as the label it has in each env; the bounds of each env are
+    those of the runs of every subject there."""
+    used = {(e, label_of[e]) for label_of in subjects for e in envs}
+    bounds = {e: (min(r.final for r in runs if (r.env_id, r.policy) in used and r.env_id == e),
+                  max(r.final for r in runs if (r.env_id, r.policy) in used and r.env_id == e))
+              for e in envs}
 
     def scores(label_of: dict[str, str]) -> Scores:
         cols = [sorted((r for r in runs if r.env_id == e and r.policy == label_of[e]),
@@ -51,11 +56,11 @@ def _best_labels(training: list[TrainingRow], algo: str, envs: list[str]
     return best
 
 
-def _compared(labels: list[str], best: dict) -> list[tuple[str, str]]:
+def _compared(labels: list[str], subjects: dict) -> list[tuple[str, str]]:
     """The P(improvement) pairs: every scn-* against every mlp-* of its trunk, best vs best."""
     pairs = [(s, m) for s in labels if family(s) == "scn"
              for m in labels if family(m) == "mlp" and prefix(m) == prefix(s)]
-    if len(best) == 2:
+    if {"best scn-*", "best mlp-*"} <= subjects.keys():
         pairs.append(("best scn-*", "best mlp-*"))
     return pairs
 
@@ -70,20 +75,19 @@ def _algo_rows(algo: str, runs: list[Run], training: list[TrainingRow], reps: in
         return []
     labels = [p for p in sorted({r.policy for r in runs}, key=policy_order)
               if all(any(r.policy == p and r.env_id == e for r in runs) for e in envs)]
-    best = _best_labels(training, algo, envs)
-    scores = _scorer(runs, envs)
-    mats = {name: scores(label_of)
-            for name, label_of in ({p: dict.fromkeys(envs, p) for p in labels} | best).items()}
+    subjects = {p: dict.fromkeys(envs, p) for p in labels} | _best_labels(training, algo, envs)
+    scores = _scorer(runs, envs, list(subjects.values()))
+    mats = {name: scores(label_of) for name, label_of in subjects.items()}
 
     def row(metric: str, policy: str, k: int | str, n: int | str, ci: metrics.Interval):
         return AggregateRow(algo, len(envs), " ".join(envs), reps, seed,
-                            "per-env min-max over all runs", metric, policy, k, n,
-                            ci.estimate, ci.low, ci.high, ci.method)
+                            "per-env min-max over the aggregated policies' runs", metric, policy,
+                            k, n, ci.estimate, ci.low, ci.high, ci.method)
 
     out = [row("IQM", name, k, n_all,
                metrics.interval_estimate(mat, metrics.iqm, reps=reps, seed=seed))
            for name, (mat, k, n_all) in mats.items()]
-    for s, m in _compared(labels, best):
+    for s, m in _compared(labels, subjects):
         (xs, kx, nx), (ys, ky, ny) = mats[s], mats[m]
         ci = metrics.interval_estimate([xs, ys], metrics.probability_of_improvement, reps=reps,
                                        seed=seed)

@@ -250,8 +250,9 @@ def section_aggregates(rows: list[AggregateRow]) -> str:
               f"[{_num(r.ci_low, 3)}, {_num(r.ci_high, 3)}]") for r in rows]
     first = rows[0]
     text = ("## 7. Aggregates across envs\n\nFinal reward of each finished run, normalised per "
-            "(env, algo) by min-max over all finished runs of that env and algo, so each env "
-            "spans [0, 1]. IQM (interquartile mean over runs x envs, rliable) and probability "
+            "(env, algo) by min-max over the finished runs (every seed) of the policies below, "
+            "so each env spans [0, 1] and runs of other policies do not move it. IQM "
+            "(interquartile mean over runs x envs, rliable) and probability "
             "of improvement P(X > Y) (per env over run pairs, ties 1/2, averaged over envs), "
             f"with 95% stratified-bootstrap percentile intervals ({first.reps} "
             f"replications, seed {first.bootstrap_seed}; {first.ci_method}). "
