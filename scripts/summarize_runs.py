@@ -3,6 +3,7 @@
 Usage: python scripts/summarize_runs.py RUNS_DIR
 Groups run directories (summary.json + config.json) by (env, algo, policy). Final reward = mean of
 the last 100 training episodes; average = mean over all training episodes (the paper's metrics).
+ES runs add their final unperturbed policy's 10-episode return (``theta_eval``), per seed.
 """
 
 from __future__ import annotations
@@ -24,17 +25,19 @@ def main(root: str) -> None:
         s = json.loads(path.read_text())
         groups[(s["env_id"], s["algo"], s["policy"])].append(s)
     print("| env | algo | policy | params | seeds | final reward | average episodic reward "
-          "| steps/s |")
-    print("| --- | --- | --- | ---: | --- | ---: | ---: | ---: |")
+          "| steps/s | theta_eval per seed |")
+    print("| --- | --- | --- | ---: | --- | ---: | ---: | ---: | --- |")
     for (env, algo, policy), runs in sorted(groups.items()):
         n = count_params(make_policy(policy, algo, *env_spaces(env)))
         final = np.array([r["final_reward"] for r in runs])
         avg = np.array([r["average_episodic_reward"] for r in runs])
         sps = np.mean([r["steps_per_second"] for r in runs])
-        seeds = ",".join(str(r["seed"]) for r in sorted(runs, key=lambda r: r["seed"]))
+        runs = sorted(runs, key=lambda r: r["seed"])
+        seeds = ",".join(str(r["seed"]) for r in runs)
+        theta = " / ".join(f"{r['theta_eval']['mean']:.0f}" for r in runs if "theta_eval" in r)
         print(f"| {env} | {algo} | {policy} | {n.network} (+{n.log_std}) | {seeds} "
               f"| {final.mean():.0f} +- {final.std():.0f} | {avg.mean():.0f} +- {avg.std():.0f} "
-              f"| {sps:.0f} |")
+              f"| {sps:.0f} | {theta} |")
 
 
 if __name__ == "__main__":
