@@ -12,9 +12,9 @@ import jax
 import pytest
 
 from scn.errors import ScnError
-from scn.experiments.report import load_inventory, write_report
+from scn.experiments.report import ablation_rows, load_inventory, write_report
 from scn.experiments.report.markdown import section_structure
-from scn.experiments.report.rows import StructureRow
+from scn.experiments.report.rows import StructureRow, TrainingRow
 from scn.policies import ActionSpace, count_params, make_policy, save_policy
 
 PIL = pytest.importorskip("PIL.Image")
@@ -268,6 +268,21 @@ def test_ablation(report):
     assert {r["env_id"] for r in rows} == {"EnvA-v0"}  # EnvB has no linear / mlp-16 runs
     assert {r["role"]: float(r["final_mean"]) for r in rows} == {
         "scn": 400.0, "linear": 120.0, "ablation-mlp": 60.0}
+
+
+def test_ablation_leaves_out_a_size_sweep_scn_beside_a_complete_one():
+    def training(policy, final):
+        return TrainingRow("EnvA-v0", "ppo", policy, 2, None, 0, 0, 0, "1 2", 100, 100, "100",
+                           final, 0.0, final, 0.0, None, None)
+
+    rows = [training(p, f) for p, f in (("scn-16", 400.0), ("scn-32", 500.0), ("linear", 120.0),
+                                        ("mlp-16", 60.0))]
+    assert {(r.group, r.role) for r in ablation_rows(rows)} == {
+        ("scn-16", "scn"), ("scn-16", "linear"), ("scn-16", "ablation-mlp")}
+    # with no SCN complete, each SCN with a part stays (a Linear-only ablation)
+    partial = [r for r in rows if r.policy != "mlp-16"]
+    assert {(r.group, r.role) for r in ablation_rows(partial)} == {
+        ("scn-16", "scn"), ("scn-16", "linear"), ("scn-32", "scn"), ("scn-32", "linear")}
 
 
 def test_learned_structure(report):

@@ -167,20 +167,25 @@ def robustness_rows(inv: Inventory) -> list[RobustnessRow]:
 # -- section 5: ablation ----------------------------------------------------------------------
 def ablation_rows(training: list[TrainingRow]) -> list[AblationRow]:
     """Section 5: per (env, algo) and scn-W, final reward of scn-W, linear and the ablation MLP
-    mlp-W (an MLP with the label's width: the size of SCN's nonlinear module)."""
+    mlp-W (an MLP with the label's width: the size of SCN's nonlinear module). Where some scn-W
+    of an (env, algo) has both parts, an scn-W with one only (a size-sweep run beside the
+    ablation's Linear) is left out."""
     by = {(r.env_id, r.algo, r.policy): r for r in training if r.seeds > 0}
-    out = []
+    groups: dict[tuple[str, str], list[list]] = {}
     for (env_id, algo, policy), row in sorted(by.items()):
         if family(policy) != "scn":
             continue
         labels = [p for (e, a, p) in by if (e, a) == (env_id, algo)]
         members = [("scn", row), ("linear", by.get((env_id, algo, prefix(policy) + "linear"))),
                    ("ablation-mlp", by.get((env_id, algo, ablation_mlp(policy, algo, labels))))]
-        if all(r is None for _, r in members[1:]):
-            continue
-        out += [AblationRow(env_id, algo, policy, role, r.policy, r.seeds, r.final_mean,
+        if any(r is not None for _, r in members[1:]):
+            groups.setdefault((env_id, algo), []).append(members)
+    out = []
+    for (env_id, algo), scns in groups.items():
+        complete = [m for m in scns if all(r is not None for _, r in m)]
+        out += [AblationRow(env_id, algo, m[0][1].policy, role, r.policy, r.seeds, r.final_mean,
                             r.final_std, r.average_mean, r.average_std)
-                for role, r in members if r is not None]
+                for m in complete or scns for role, r in m if r is not None]
     return out
 
 
