@@ -26,10 +26,10 @@ def _scorer(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
             ) -> Callable[[dict[str, str]], Scores]:
     """Scores of a subject given as the label it has in each env; the bounds of each env are
     those of the runs of every subject there."""
-    used = {(e, label_of[e]) for label_of in subjects for e in envs}
-    bounds = {e: (min(r.final for r in runs if (r.env_id, r.policy) in used and r.env_id == e),
-                  max(r.final for r in runs if (r.env_id, r.policy) in used and r.env_id == e))
+    finals = {e: [r.final for r in runs
+                  if r.env_id == e and r.policy in {label_of[e] for label_of in subjects}]
               for e in envs}
+    bounds = {e: (min(finals[e]), max(finals[e])) for e in envs}
 
     def scores(label_of: dict[str, str]) -> Scores:
         cols = [sorted((r for r in runs if r.env_id == e and r.policy == label_of[e]),
