@@ -26,8 +26,8 @@ def _scorer(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
             ) -> Callable[[dict[str, str]], Scores]:
     """Scores of a subject given as the label it has in each env; the bounds of each env are
     those of the runs of every subject there."""
-    finals = {e: [r.final for r in runs
-                  if r.env_id == e and r.policy in {label_of[e] for label_of in subjects}]
+    aggregated = {e: {label_of[e] for label_of in subjects} for e in envs}
+    finals = {e: [r.final for r in runs if r.env_id == e and r.policy in aggregated[e]]
               for e in envs}
     bounds = {e: (min(finals[e]), max(finals[e])) for e in envs}
 
