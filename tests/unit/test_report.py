@@ -411,7 +411,7 @@ def test_missing_matplotlib_names_the_extra(tmp_path, monkeypatch):
         write_report(tmp_path, tmp_path / "out")
 
 
-def test_learned_structure_summary_leaves_out_negative_references():
+def test_learned_structure_summary_leaves_out_negative_and_near_zero_references():
     def row(env, subject_mean, reference_mean):
         return StructureRow(**{
             "env_id": env, "algo": "ppo", "test": "SCN-L / Linear", "subject": "scn-16",
@@ -419,9 +419,12 @@ def test_learned_structure_summary_leaves_out_negative_references():
             "reference_seeds": 1, "reference_mean": reference_mean,
             "percent": 100 * subject_mean / abs(reference_mean)})
 
-    text = section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0)])
-    assert "SCN-L achieves 50% of Linear (mean over 1 env(s) with a positive reference" in text
-    assert "| B |" in text  # the row itself stays in the table
+    # C's Linear returns 0.1 beside SCN's 654: 654,000% says nothing and is left out
+    text = section_structure([row("A", 50.0, 100.0), row("B", 30.0, -10.0),
+                              row("C", 654.0, 0.1)])
+    assert "SCN-L achieves 50% of Linear (mean over 1 env(s) whose reference return is above 5%" \
+        in text
+    assert "| B |" in text and "| C |" in text  # the rows themselves stay in the table
 
 
 def test_run_directory_being_created_is_not_read(tmp_path):
@@ -563,3 +566,21 @@ def test_atari_report_section(tmp_path):
     with pytest.raises(ScnError, match="Atari tolerance"):
         write_report(root, tmp_path / "other", atari_tolerance=1.5)
     assert not (tmp_path / "other").exists()
+
+
+def test_best_of_family_ranges_over_sizes_not_an_ablation_mlp():
+    """ES's ablation MLP mlp1-16 (one hidden layer) beats MLP-64 here, but Table 1's best MLP is
+    a size of the sweep: mlp-64, in section 2 and in section 7's best-of-family alike."""
+    from scn.experiments.report.aggregates import _best_labels
+    from scn.experiments.report.labels import sweep_size
+    from scn.experiments.report.tables import scn_vs_mlp_rows
+
+    rows = [_training(env, p, final, final) for env in ("EnvA-v0", "EnvB-v0")
+            for p, final in (("scn-16", 100.0), ("mlp-64", 80.0), ("mlp1-16", 200.0),
+                             ("mlp-32x32", 300.0))]
+    best = next(r for r in scn_vs_mlp_rows(rows) if r.env_id == "EnvA-v0")
+    assert (best.scn_policy, best.mlp_policy) == ("scn-16", "mlp-64")
+    assert _best_labels(rows, "ppo", ["EnvA-v0", "EnvB-v0"])["best mlp-*"] == {
+        "EnvA-v0": "mlp-64", "EnvB-v0": "mlp-64"}
+    assert [sweep_size(p) for p in ("scn-8", "cnn-mlp-512", "mlp1-16", "scn-32x32", "linear")
+            ] == [True, True, False, False, False]

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import family, policy_order, prefix
+from scn.experiments.report.labels import family, policy_order, prefix, sweep_size
 from scn.experiments.report.load import Inventory, Run
 from scn.experiments.report.rows import AggregateRow, TrainingRow
 
@@ -45,11 +45,13 @@ def _scorer(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
 
 def _best_labels(training: list[TrainingRow], algo: str, envs: list[str]
                  ) -> dict[str, dict[str, str]]:
-    """``best scn-*`` / ``best mlp-*``: per env the (vector) size with the best mean final."""
+    """``best scn-*`` / ``best mlp-*``: per env the (vector) size of Table 1's sweep with the best
+    mean final (not an ablation's depth-1 MLP)."""
     best = {}
     for fam in ("scn", "mlp"):
         rows = [t for t in training if t.algo == algo and t.seeds > 0
-                and family(t.policy) == fam and prefix(t.policy) == ""]
+                and family(t.policy) == fam and prefix(t.policy) == ""
+                and sweep_size(t.policy)]
         if all(any(t.env_id == e for t in rows) for e in envs):
             best[f"best {fam}-*"] = {e: max((t for t in rows if t.env_id == e),
                                             key=lambda t: t.final_mean).policy for e in envs}

@@ -22,6 +22,13 @@ def family(label: str) -> str:
     return label[len(prefix(label)):].split("-")[0].rstrip("0123456789")
 
 
+def sweep_size(label: str) -> bool:
+    """Whether a label is one of Table 1's sizes: ``scn-W`` / ``mlp-W`` (``cnn-`` trunk allowed),
+    the paper's default depth at one width; not an explicit depth or widths list such as the
+    ES ablation's ``mlp1-16``, which is no candidate for "best of family"."""
+    return re.fullmatch(r"(cnn-)?(scn|mlp)-[1-9][0-9]*", label) is not None
+
+
 def ablation_mlp(scn_label: str, algo: str, labels: Iterable[str]) -> str:
     """The label among ``labels`` of the ablation MLP of an SCN: the MLP with exactly the hidden
     layers of its nonlinear stream in the trainer's family (``scn-16`` under ES: ``mlp1-16``;

@@ -143,8 +143,9 @@ def _improvement_summary(rows: list[ScnVsMlpRow]) -> list[str]:
 
 def section_scn_vs_mlp(rows: list[ScnVsMlpRow]) -> str:
     text = ("## 2. SCN vs MLP\n\nPer env and algo, the best scn-* and the best mlp-* (by mean "
-            "final reward over the sizes run) and, where both were run, the paper's same-size "
-            "pair. % improvement = 100 (SCN - MLP) / |MLP|. Table: `scn_vs_mlp.csv`.\n\n")
+            "final reward over the sizes scn-W / mlp-W run, not an ablation's mlp1-16) and, "
+            "where both were run, the paper's same-size pair. % improvement = 100 (SCN - MLP) "
+            "/ |MLP|. Table: `scn_vs_mlp.csv`.\n\n")
     text += _md_table(["task", "env", "algo", "comparison", "SCN vs MLP", "final SCN", "final MLP",
                        "final %", "average SCN", "average MLP", "average %"],
                       [_vs_cells(r) for r in rows])
@@ -213,17 +214,26 @@ def section_ablation(rows: list[AblationRow]) -> str:
 
 
 # -- sections 6 and 7 ---------------------------------------------------------------------------
+NEAR_ZERO = 0.05
+"""A learned-structure reference below this share of its env's largest evaluated return (ES
+HalfCheetah's Linear at 0.1 beside SCN's 654) is left out of the mean percentages."""
+
+
 def section_structure(rows: list[StructureRow]) -> str:
     table = [(r.env_id, r.algo, r.test, r.subject, r.subject_seeds, _num(r.subject_mean),
               r.reference, r.reference_seeds, _num(r.reference_mean), _num(r.percent))
              for r in rows]
+    scale = defaultdict(float)  # the largest return of each (env, algo)'s evaluations
+    for r in rows:
+        key = (r.env_id, r.algo)
+        scale[key] = max(scale[key], abs(r.subject_mean), abs(r.reference_mean))
     summary = defaultdict(list)
-    for r in rows:  # a percentage of a negative reference has no meaning: left out
-        if r.reference_mean > 0:
+    for r in rows:  # a percentage of a negative or near-zero reference has no meaning
+        if r.reference_mean > NEAR_ZERO * scale[(r.env_id, r.algo)]:
             summary[(r.algo, r.test)].append(r.percent)
     lines = [f"- {algo}: {test.split(' / ')[0]} achieves {_num(metrics.mean_std(p).mean, 0)}% of "
-             f"{test.split(' / ')[1]} (mean over {metrics.mean_std(p).n} env(s) with a positive "
-             "reference return)"
+             f"{test.split(' / ')[1]} (mean over {metrics.mean_std(p).n} env(s) whose reference "
+             f"return is above {NEAR_ZERO:.0%} of the env's largest)"
              for (algo, test), p in sorted(summary.items())]
     return ("## 6. Learned structure\n\nNoise-free test returns (mean over each seed's "
             "evaluation, then over seeds). SCN-L / SCN-N: SCN run with its linear / nonlinear "
@@ -256,8 +266,8 @@ def section_aggregates(rows: list[AggregateRow]) -> str:
             "of improvement P(X > Y) (per env over run pairs, ties 1/2, averaged over envs), "
             f"with 95% stratified-bootstrap percentile intervals ({first.reps} "
             f"replications, seed {first.bootstrap_seed}; {first.ci_method}). "
-            "*best scn-\\** / *best mlp-\\**: in each env the size with the best mean final "
-            "reward. Table: `aggregates.csv`.\n\n")
+            "*best scn-\\** / *best mlp-\\**: in each env the size scn-W / mlp-W with the best "
+            "mean final reward. Table: `aggregates.csv`.\n\n")
     text += _md_table(["algo", "metric", "policy", "envs", "runs / env", "estimate", "95% CI"],
                       table)
     return text + _truncation_note(rows)

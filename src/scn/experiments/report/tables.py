@@ -14,7 +14,14 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import ablation_mlp, family, policy_order, prefix, span
+from scn.experiments.report.labels import (
+    ablation_mlp,
+    family,
+    policy_order,
+    prefix,
+    span,
+    sweep_size,
+)
 from scn.experiments.report.load import Eval, Inventory, Key, Run
 from scn.experiments.report.rows import (
     AblationRow,
@@ -71,8 +78,9 @@ def training_rows(inv: Inventory, params: dict[Key, int | None]) -> list[Trainin
 # -- section 2: SCN vs MLP --------------------------------------------------------------------
 def _pairs(rows: list[TrainingRow], trunk: str, same_size: tuple[str, str]
            ) -> list[tuple[str, TrainingRow, TrainingRow]]:
-    """``(comparison, scn, mlp)``: the best of each family, and the same-size pair if run."""
-    fam = {f: [r for r in rows if prefix(r.policy) == trunk and family(r.policy) == f]
+    """``(comparison, scn, mlp)``: the best size of each family, and the same-size pair if run."""
+    fam = {f: [r for r in rows if prefix(r.policy) == trunk and family(r.policy) == f
+               and sweep_size(r.policy)]
            for f in ("scn", "mlp")}
     if not fam["scn"] or not fam["mlp"]:
         return []
