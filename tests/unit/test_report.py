@@ -241,23 +241,25 @@ def test_robustness(report):
     assert float(row(rows, policy="mlp-64", noise="obs", noise_std=0.1)["mean_return"]) == 110.0
     assert {r["policy"] for r in rows} == {"scn-16", "mlp-64"}  # no noisy evals of the others
     # SCN-16 degrades less in all three noisy cells (action 0.1, 0.2; obs 0.1)
-    assert "SCN-16 degrades less than MLP-64 in 3 of 3" in (out / "report.md").read_text()
+    assert "PPO: SCN-16 degrades less than MLP-64 in 3 of 3" in (out / "report.md").read_text()
 
 
 def test_robustness_tally_counts_the_cells_where_scn_degrades_less():
     from scn.experiments.report.markdown import robustness_tally
     from scn.experiments.report.rows import RobustnessRow
 
-    def r(env, policy, noise, std, degradation):
-        return RobustnessRow(env, "ppo", policy, noise, std, 3, 0.0, 0.0, degradation)
+    def r(env, policy, noise, std, degradation, algo="ppo"):
+        return RobustnessRow(env, algo, policy, noise, std, 3, 0.0, 0.0, degradation)
 
     rows = [r("A", "scn-16", "none", 0.0, 0.0), r("A", "mlp-64", "none", 0.0, 0.0),
             r("A", "scn-16", "action", 0.5, 10.0), r("A", "mlp-64", "action", 0.5, 30.0),
             r("A", "scn-16", "obs", 0.5, 40.0), r("A", "mlp-64", "obs", 0.5, 20.0),
             r("B", "scn-16", "obs", 0.5, 5.0), r("B", "mlp-64", "obs", 0.5, 5.0),  # a tie
-            r("C", "scn-16", "obs", 0.5, 1.0)]  # no MLP-64 to compare with: not a cell
-    assert robustness_tally(rows) == ("SCN-16 degrades less than MLP-64 in 1 of 3 (env, algo, "
-                                      "noise, std > 0) cells.")
+            r("C", "scn-16", "obs", 0.5, 1.0),  # no MLP-64 to compare with: not a cell
+            r("A", "scn-16", "obs", 0.5, 1.0, "es"), r("A", "mlp-64", "obs", 0.5, 2.0, "es")]
+    assert robustness_tally(rows) == (
+        "ES: SCN-16 degrades less than MLP-64 in 1 of 1 (env, noise, std > 0) cells.\n"
+        "PPO: SCN-16 degrades less than MLP-64 in 1 of 3 (env, noise, std > 0) cells.")
     assert robustness_tally([x for x in rows if x.policy == "scn-16"]) == ""
 
 

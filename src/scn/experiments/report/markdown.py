@@ -167,21 +167,23 @@ def section_curves(algos: list[str]) -> str:
 
 
 def robustness_tally(rows: list[RobustnessRow], baseline: str = "mlp-64") -> str:
-    """One line per SCN label: in how many (env, algo, noise, std > 0) cells it degrades less
+    """One line per algo and SCN label: in how many (env, noise, std > 0) cells it degrades less
     than ``baseline`` (the paper's Figure 6 claim, counted)."""
     deg: dict[tuple, dict[str, float]] = defaultdict(dict)  # cell -> policy -> degradation
     for r in rows:
         if r.noise_std > 0:
-            deg[(r.env_id, r.algo, r.noise, r.noise_std)][r.policy] = r.degradation_percent
+            deg[(r.algo, r.env_id, r.noise, r.noise_std)][r.policy] = r.degradation_percent
     lines = []
-    for scn in sorted({p for by in deg.values() for p in by if p.startswith("scn-")},
-                      key=policy_order):
-        cells = [by for by in deg.values() if scn in by and baseline in by]
-        if not cells:
-            continue
-        less = [by for by in cells if by[scn] < by[baseline]]
-        lines.append(f"{scn.upper()} degrades less than {baseline.upper()} in {len(less)} of "
-                     f"{len(cells)} (env, algo, noise, std > 0) cells.")
+    for algo in sorted({cell[0] for cell in deg}):
+        of_algo = [by for cell, by in deg.items() if cell[0] == algo]
+        for scn in sorted({p for by in of_algo for p in by if p.startswith("scn-")},
+                          key=policy_order):
+            cells = [by for by in of_algo if scn in by and baseline in by]
+            if not cells:
+                continue
+            less = [by for by in cells if by[scn] < by[baseline]]
+            lines.append(f"{algo.upper()}: {scn.upper()} degrades less than {baseline.upper()} "
+                         f"in {len(less)} of {len(cells)} (env, noise, std > 0) cells.")
     return "\n".join(lines)
 
 
