@@ -173,14 +173,12 @@ def robustness_tally(rows: list[RobustnessRow], baseline: str = "mlp-64") -> str
     for r in rows:
         if r.noise_std > 0:
             deg[(r.algo, r.env_id, r.noise, r.noise_std)][r.policy] = r.degradation_percent
+    subjects = sorted({(cell[0], p) for cell, by in deg.items() for p in by
+                       if p.startswith("scn-")}, key=lambda ap: (ap[0], policy_order(ap[1])))
     lines = []
-    for algo in sorted({cell[0] for cell in deg}):
-        of_algo = [by for cell, by in deg.items() if cell[0] == algo]
-        for scn in sorted({p for by in of_algo for p in by if p.startswith("scn-")},
-                          key=policy_order):
-            cells = [by for by in of_algo if scn in by and baseline in by]
-            if not cells:
-                continue
+    for algo, scn in subjects:
+        cells = [by for cell, by in deg.items() if cell[0] == algo and scn in by and baseline in by]
+        if cells:
             less = [by for by in cells if by[scn] < by[baseline]]
             lines.append(f"{algo.upper()}: {scn.upper()} degrades less than {baseline.upper()} "
                          f"in {len(less)} of {len(cells)} (env, noise, std > 0) cells.")
