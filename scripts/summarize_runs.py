@@ -9,8 +9,6 @@ run its final episode length (mean length of the last 100 training episodes), pe
 
 from __future__ import annotations
 
-import csv
-import gzip
 import json
 import sys
 from collections import defaultdict
@@ -20,16 +18,13 @@ import numpy as np
 
 from scn.envs import env_spaces
 from scn.policies import count_params, make_policy
-from scn.rundir import log_file
+from scn.rundir import EPISODES, read_log_rows
 
 
 def final_length(run_dir: Path) -> float:
-    """Mean length of the run's last 100 training episodes (plain or gzipped ``episodes.csv``)."""
-    path = log_file(run_dir, "episodes.csv")
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "rt") as f:
-        lengths = [float(row["length"]) for row in csv.DictReader(f)]
-    return float(np.mean(lengths[-100:]))
+    """Mean length of the run's last 100 training episodes (NaN when it logged none)."""
+    lengths = [float(row["length"]) for row in read_log_rows(run_dir, EPISODES)[-100:]]
+    return float(np.mean(lengths)) if lengths else float("nan")
 
 
 def main(root: str) -> None:

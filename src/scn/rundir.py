@@ -454,12 +454,17 @@ def read_episodes(run_dir: str | os.PathLike, tolerate_torn_tail: bool = False
     return np.asarray(steps, float), np.asarray(rets, float)
 
 
-def read_progress(run_dir: str | os.PathLike) -> list[dict[str, str]]:
-    """``progress.csv`` rows as string dicts (empty when there is none)."""
-    path = log_file(run_dir, PROGRESS)
+def read_log_rows(run_dir: str | os.PathLike, name: str) -> list[dict[str, str]]:
+    """The CSV log ``name``'s rows as string dicts, plain or archived (empty when there is none)."""
+    path = log_file(run_dir, name)
     if path is None:
         return []
     return list(csv.DictReader(io.StringIO(_read_text(path))))
+
+
+def read_progress(run_dir: str | os.PathLike) -> list[dict[str, str]]:
+    """``progress.csv`` rows as string dicts (empty when there is none)."""
+    return read_log_rows(run_dir, PROGRESS)
 
 
 def last_progress_timesteps(run_dir: str | os.PathLike) -> int | None:

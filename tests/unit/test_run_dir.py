@@ -103,6 +103,20 @@ def test_run_path_and_readers(tmp_path):
     assert last_progress_timesteps(tmp_path) == 40
 
 
+def test_log_rows_read_a_plain_or_an_archived_log(tmp_path):
+    import gzip
+
+    from scn.rundir import read_log_rows
+
+    assert read_log_rows(tmp_path, "episodes.csv") == []
+    text = "timesteps,return,length\n10,1.5,10\n30,2.5,20\n"
+    (tmp_path / "episodes.csv.gz").write_bytes(gzip.compress(text.encode()))
+    rows = read_log_rows(tmp_path, "episodes.csv")
+    assert [r["length"] for r in rows] == ["10", "20"]
+    (tmp_path / "episodes.csv").write_text(text.replace("20\n", "25\n"))  # the plain log wins
+    assert read_log_rows(tmp_path, "episodes.csv")[-1]["length"] == "25"
+
+
 def test_summary_record_round_trip():
     from scn.trainers import Summary
 
