@@ -1,6 +1,6 @@
 """Markdown table of PPO runs under a directory, finished or not, from their episodes.csv.
 
-Usage: python scripts/bullet_runs_table.py RUNS_DIR [CUTOFF_STEPS]   (a runs dir or an archive)
+Usage: python scripts/ppo_runs_table.py RUNS_DIR [CUTOFF_STEPS]   (a runs dir or an archive)
 One row per run: env steps reached, final reward (mean return of the last 100 training episodes)
 and average episodic reward (mean over every training episode), both over the whole run and, with
 CUTOFF_STEPS, over the episodes that ended by that step (to compare runs that got different
