@@ -2,12 +2,11 @@
 
 Usage: python scripts/es_first_generation.py RUNS_DIR [RUNS_DIR ...]
 For each finished ES run under the directories (an archive or a runs directory; a run found
-twice, in a runs directory and its archive, counts once): the first
-generation's population reward (mean over its members' episodes, ``pop_return_mean``) and mean
-episode length, the same over the run's whole population (the average episodic reward and the
-steps per episode), and the unperturbed policy's first and last probe (``theta_return``). At the
-first generation every member is ``theta_0 +- sigma eps``, so its numbers say how far the
-paper's sigma moves each architecture from its near-zero initial actions.
+twice, in a runs directory and its archive, counts once): the first generation's population
+reward (mean over its members' episodes, ``pop_return_mean``) and steps per episode, the steps
+per episode over the whole run, and the unperturbed policy's first and last probe
+(``theta_return``). At the first generation every member is ``theta_0 +- sigma eps``, so its
+numbers say how far the paper's sigma moves each architecture from its near-zero initial actions.
 """
 
 from __future__ import annotations
