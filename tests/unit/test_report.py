@@ -586,3 +586,40 @@ def test_best_of_family_ranges_over_sizes_not_an_ablation_mlp():
         "EnvA-v0": "mlp-64", "EnvB-v0": "mlp-64"}
     assert [sweep_size(p) for p in ("scn-8", "cnn-mlp-512", "mlp1-16", "scn-32x32", "linear")
             ] == [True, True, False, False, False]
+
+
+def test_aggregate_bounds_are_the_pairs_so_an_ablation_cannot_rescale_them(tmp_path):
+    """Section 7 normalises by SCN-16 and MLP-64's runs where both ran on every env: adding a
+    Linear policy on both envs (far below and far above them) leaves their IQMs as they were and
+    places Linear outside [0, 1]; without MLP-64 the bounds fall back to every aggregated policy."""
+    from scn.experiments.report import aggregate_rows, training_rows
+
+    def iqms(root):
+        inv = load_inventory(root)
+        rows = aggregate_rows(inv, training_rows(inv, {}), reps=200, seed=0)
+        return ({r.policy: r.estimate for r in rows if r.metric == "IQM"},
+                {r.normalisation for r in rows})
+
+    finals = {("EnvA-v0", "scn-16"): (300, 500), ("EnvA-v0", "mlp-64"): (200, 200),
+              ("EnvB-v0", "scn-16"): (90, 110), ("EnvB-v0", "mlp-64"): (100, 140)}
+    for (env, policy), per_seed in finals.items():
+        for seed, final in enumerate(per_seed, start=1):
+            write_run(tmp_path, env, policy, seed, [final] * 100)
+    before, norms = iqms(tmp_path)
+    assert norms == {"per-env min-max over the runs of scn-16 and mlp-64"}
+    # EnvA 200..500: scn 1/3, 1; EnvB 90..140: scn 0, 0.4; IQM of four = mean of the middle two
+    assert before["scn-16"] == pytest.approx((1 / 3 + 0.4) / 2)
+    for env, per_seed in (("EnvA-v0", (-1000, 5000)), ("EnvB-v0", (-1000, 5000))):
+        for seed, final in enumerate(per_seed, start=1):
+            write_run(tmp_path, env, "linear", seed, [final] * 100)
+    after, _ = iqms(tmp_path)
+    assert after["scn-16"] == before["scn-16"] and after["mlp-64"] == before["mlp-64"]
+    assert after["linear"] > 1.0  # 5000 is far above the pair's max; IQM of (-4, 16, -22, 98)
+    for seed in (1, 2):  # without MLP-64 on every env: bounds over scn-16 and linear
+        for env in ("EnvA-v0", "EnvB-v0"):
+            (tmp_path / run_path(env, "mlp-64", seed) / "summary.json").unlink()
+        write_run(tmp_path, "EnvA-v0", "mlp-32", seed, [0] * 100)
+        write_run(tmp_path, "EnvB-v0", "mlp-32", seed, [0] * 100)
+    fallback, norms = iqms(tmp_path)
+    assert norms == {"per-env min-max over the aggregated policies' runs"}
+    assert 0.0 <= fallback["linear"] <= 1.0

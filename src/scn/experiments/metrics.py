@@ -13,11 +13,11 @@ Learning curves (``learning_curve``, ``curve_band``): each seed's episodes are b
 step at which they ended on a grid shared by all seeds; the band across seeds is +- one sample
 standard deviation (not a confidence interval).
 
-Across envs (``minmax_normalise``, ``iqm``, ``probability_of_improvement``,
-``interval_estimate``): scores are normalised per env by min-max over the compared runs of
-that env, then aggregated with rliable's IQM and probability of improvement, with 95%
-stratified-bootstrap percentile intervals from a fixed number of replications and a fixed seed
-(reproducible).
+Across envs (``minmax_normalise``, ``iqm``, ``probability_of_improvement``, ``interval_estimate``):
+scores are normalised per env by min-max over reference runs of that env
+(``scn.experiments.report.aggregates`` says which), then aggregated with rliable's IQM and
+probability of improvement, with 95% stratified-bootstrap percentile intervals from a fixed number
+of replications and a fixed seed (reproducible).
 """
 
 from __future__ import annotations
@@ -153,10 +153,10 @@ def curve_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # -- across envs -------------------------------------------------------------------------------
 def minmax_normalise(scores: np.ndarray, low: float, high: float) -> np.ndarray:
-    """``(x - low) / (high - low)``, with low / high the min / max over the runs of that env.
+    """``(x - low) / (high - low)``, with low / high the min / max over reference runs of that env.
 
-    Every env then spans [0, 1] before envs are pooled. An env whose runs all score the same
-    (``high == low``) maps to 0.5.
+    The reference runs then span [0, 1] in every env before envs are pooled; other scores may fall
+    outside. An env whose reference runs all score the same (``high == low``) maps to 0.5.
     """
     x = np.asarray(scores, dtype=float)
     if not high > low:

@@ -1,8 +1,10 @@
 """Section 7: IQM and probability of improvement across envs, with bootstrap intervals.
 
-Scores: each finished run's final reward, min-max normalised per (env, algo) over the finished
-runs of the policies the section aggregates there (every seed), so that every env weighs the
-same; runs of other policies (a Linear ablation, an env-specific size) do not move the bounds.
+Scores: each finished run's final reward, min-max normalised per (env, algo) so that every env
+weighs about the same. The bounds are the min and max over the finished runs (every seed) of the
+paper's pair, SCN-16 and MLP-64, where both ran on every env: then the runs of other policies (a
+Linear ablation, another size) are placed on that scale, may fall outside [0, 1], and cannot
+rescale the SCN-16 / MLP-64 comparison. Otherwise the bounds are over every aggregated policy.
 rliable needs a ``[runs, envs]`` matrix, so each env contributes its lowest-seeded ``k`` runs,
 ``k`` the fewest any env has; the rows say ``k`` and how many there were.
 """
@@ -20,14 +22,24 @@ from scn.experiments.report.load import Inventory, Run
 from scn.experiments.report.rows import AggregateRow, TrainingRow
 
 Scores = tuple[np.ndarray, int, int]  # normalised [k, envs], k, runs available
+PAIR = ("scn-16", "mlp-64")  # the paper's headline comparison, Table 1's default sizes
 
 
-def _scorer(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
+def _bounds_policies(runs: list[Run], envs: list[str], subjects: list[dict[str, str]]
+                     ) -> tuple[dict[str, set[str]], str]:
+    """Per env the labels whose runs set its bounds, and the normalisation's description."""
+    if all(any(r.policy == p and r.env_id == e for r in runs) for p in PAIR for e in envs):
+        return ({e: set(PAIR) for e in envs},
+                f"per-env min-max over the runs of {' and '.join(PAIR)}")
+    return ({e: {label_of[e] for label_of in subjects} for e in envs},
+            "per-env min-max over the aggregated policies' runs")
+
+
+def _scorer(runs: list[Run], envs: list[str], bounded_by: dict[str, set[str]]
             ) -> Callable[[dict[str, str]], Scores]:
     """Scores of a subject given as the label it has in each env; the bounds of each env are
-    those of the runs of every subject there."""
-    aggregated = {e: {label_of[e] for label_of in subjects} for e in envs}
-    finals = {e: [r.final for r in runs if r.env_id == e and r.policy in aggregated[e]]
+    those of the runs of the labels ``bounded_by`` names there."""
+    finals = {e: [r.final for r in runs if r.env_id == e and r.policy in bounded_by[e]]
               for e in envs}
     bounds = {e: (min(finals[e]), max(finals[e])) for e in envs}
 
@@ -78,13 +90,13 @@ def _algo_rows(algo: str, runs: list[Run], training: list[TrainingRow], reps: in
     labels = [p for p in sorted({r.policy for r in runs}, key=policy_order)
               if all(any(r.policy == p and r.env_id == e for r in runs) for e in envs)]
     subjects = {p: dict.fromkeys(envs, p) for p in labels} | _best_labels(training, algo, envs)
-    scores = _scorer(runs, envs, list(subjects.values()))
+    bounded_by, normalisation = _bounds_policies(runs, envs, list(subjects.values()))
+    scores = _scorer(runs, envs, bounded_by)
     mats = {name: scores(label_of) for name, label_of in subjects.items()}
 
     def row(metric: str, policy: str, k: int | str, n: int | str, ci: metrics.Interval):
-        return AggregateRow(algo, len(envs), " ".join(envs), reps, seed,
-                            "per-env min-max over the aggregated policies' runs", metric, policy,
-                            k, n, ci.estimate, ci.low, ci.high, ci.method)
+        return AggregateRow(algo, len(envs), " ".join(envs), reps, seed, normalisation, metric,
+                            policy, k, n, ci.estimate, ci.low, ci.high, ci.method)
 
     out = [row("IQM", name, k, n_all,
                metrics.interval_estimate(mat, metrics.iqm, reps=reps, seed=seed))

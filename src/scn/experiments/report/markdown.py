@@ -259,9 +259,13 @@ def section_aggregates(rows: list[AggregateRow]) -> str:
     table = [(r.algo, r.metric, r.policy, r.envs, r.runs_per_env, _num(r.estimate, 3),
               f"[{_num(r.ci_low, 3)}, {_num(r.ci_high, 3)}]") for r in rows]
     first = rows[0]
+    bounds = "; ".join(f"{algo}: {norm}" for algo, norm in
+                       dict.fromkeys((r.algo, r.normalisation) for r in rows))
     text = ("## 7. Aggregates across envs\n\nFinal reward of each finished run, normalised per "
-            "(env, algo) by min-max over the finished runs (every seed) of the policies below, "
-            "so each env spans [0, 1] and runs of other policies do not move it. IQM "
+            "(env, algo) by min-max over the finished runs (every seed) of SCN-16 and MLP-64 "
+            "where both ran on every env, else of every policy below "
+            f"({bounds}). Other policies are placed on the pair's scale and may fall outside "
+            "[0, 1], so an ablation or another size does not rescale the pair's comparison. IQM "
             "(interquartile mean over runs x envs, rliable) and probability "
             "of improvement P(X > Y) (per env over run pairs, ties 1/2, averaged over envs), "
             f"with 95% stratified-bootstrap percentile intervals ({first.reps} "
