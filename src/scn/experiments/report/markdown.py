@@ -259,13 +259,16 @@ def section_aggregates(rows: list[AggregateRow]) -> str:
     table = [(r.algo, r.metric, r.policy, r.envs, r.runs_per_env, _num(r.estimate, 3),
               f"[{_num(r.ci_low, 3)}, {_num(r.ci_high, 3)}]") for r in rows]
     first = rows[0]
-    bounds = "; ".join(f"{algo}: {norm}" for algo, norm in
-                       dict.fromkeys((r.algo, r.normalisation) for r in rows))
+    algos_by_norm: dict[str, list[str]] = {}
+    for r in rows:
+        algos = algos_by_norm.setdefault(r.normalisation, [])
+        algos += [] if r.algo in algos else [r.algo]
+    where = "; ".join(f"{', '.join(algos)}: {norm}" for norm, algos in algos_by_norm.items())
     text = ("## 7. Aggregates across envs\n\nFinal reward of each finished run, normalised per "
             "(env, algo) by min-max over the finished runs (every seed) of SCN-16 and MLP-64 "
-            "where both ran on every env, else of every policy below "
-            f"({bounds}). Other policies are placed on the pair's scale and may fall outside "
-            "[0, 1], so an ablation or another size does not rescale the pair's comparison. IQM "
+            f"where both ran on every env, else of every policy below ({where}). Other "
+            "policies are placed on the pair's scale and may fall outside [0, 1], so an "
+            "ablation or another size does not rescale the pair's comparison. IQM "
             "(interquartile mean over runs x envs, rliable) and probability "
             "of improvement P(X > Y) (per env over run pairs, ties 1/2, averaged over envs), "
             f"with 95% stratified-bootstrap percentile intervals ({first.reps} "
