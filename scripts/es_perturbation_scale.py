@@ -1,0 +1,96 @@
+"""How far one ES perturbation moves each policy's actions at its initial parameters.
+
+Usage: python scripts/es_perturbation_scale.py ENV_ID POLICY [POLICY ...]
+       [--seed 1] [--members 30] [--sigma 0.1] [--steps 200]
+
+For each policy: ``theta_0`` is the run's initial parameter vector for ``--seed`` (as ``scn train
+--algo es --seed N`` draws it) and the states are the first ``--steps`` observations of
+``theta_0``'s own episode from reset seed ``--seed``, normalised as in generation 1 (the
+normaliser at its start: mean 0, variance 1, clip 5). For ``--members`` perturbations
+``theta_0 + sigma eps`` it prints, over those states, the RMS of the action change (all action
+coordinates), the fraction of perturbed action coordinates outside the action space's bounds
+(which the env clips), and the unperturbed actions' RMS. A markdown table, one row per policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import numpy as np
+
+from scn.envs import make_env
+from scn.policies import FlatLayout, make_policy, numpy_forward, ravel
+from scn.running_stats import standardize
+from scn.trainers.evaluators import perturbation
+
+OBS_CLIP = 5.0  # ESConfig's default clip
+
+
+def states(env_id: str, forward, dt: float, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised observations ``[T, obs]`` and times ``[T]`` of the unperturbed episode."""
+    env = make_env(env_id)
+    low, high = env.action_space.low, env.action_space.high
+    obs, _ = env.reset(seed=seed)
+    xs, ts = [], []
+    for t in range(steps):
+        x = standardize(np.asarray(obs, np.float64), 0.0, 1.0, OBS_CLIP).astype(np.float32)
+        xs.append(x)
+        ts.append(np.float32(t * dt))
+        action = np.clip(forward(x[None], np.array([ts[-1]]))[0], low, high)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    env.close()
+    return np.stack(xs), np.array(ts)
+
+
+def measure(env_id: str, label: str, seed: int = 1, members: int = 30, sigma: float = 0.1,
+            steps: int = 200) -> dict[str, float]:
+    """The numbers of one table row (see the module docstring)."""
+    env = make_env(env_id)
+    policy = make_policy(label, "es", env.observation_space, env.action_space)
+    low, high = env.action_space.low, env.action_space.high
+    dt = float(getattr(env.unwrapped, "dt", 1.0))
+    env.close()
+    layout = FlatLayout(policy)
+    flat, _ = ravel(policy.init(jax.random.key(seed)))
+    theta = np.asarray(flat, np.float32)
+    base = numpy_forward(policy, layout.stacked(theta[None]), stacked=True)
+    one = lambda x, t: base(x, t)  # noqa: E731 - the unperturbed policy on a batch of one
+    xs, ts = states(env_id, one, dt, seed, steps)
+    rng = np.random.default_rng(seed)
+    thetas = np.stack([theta + np.float32(sigma) * perturbation(s, theta.size)
+                       for s in rng.integers(2**31, size=members)])
+    a0 = np.concatenate([base(x[None], t[None]) for x, t in zip(xs, ts, strict=True)])
+    forward = numpy_forward(policy, layout.stacked(thetas), stacked=True)
+    moved = np.stack([forward(np.broadcast_to(x, (len(thetas), x.size)),
+                              np.full(len(thetas), t, np.float32))
+                      for x, t in zip(xs, ts, strict=True)])  # [T, members, act]
+    change = np.sqrt(np.mean((moved - a0[:, None]) ** 2))
+    outside = np.mean((moved < low) | (moved > high))
+    return {"params": theta.size, "states": len(xs), "change": float(change),
+            "outside": float(outside), "unperturbed": float(np.sqrt(np.mean(a0 ** 2)))}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("env_id")
+    p.add_argument("policies", nargs="+")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--members", type=int, default=30)
+    p.add_argument("--sigma", type=float, default=0.1)
+    p.add_argument("--steps", type=int, default=200)
+    args = p.parse_args()
+    print(f"sigma {args.sigma}, {args.members} perturbations, seed {args.seed}")
+    print("| env | policy | params | states | RMS action change | perturbed actions outside "
+          "the bounds | RMS unperturbed action |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    for label in args.policies:
+        m = measure(args.env_id, label, args.seed, args.members, args.sigma, args.steps)
+        print(f"| {args.env_id} | {label} | {m['params']} | {m['states']} | {m['change']:.3f} "
+              f"| {m['outside']:.1%} | {m['unperturbed']:.4f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

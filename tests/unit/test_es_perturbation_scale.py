@@ -1,0 +1,36 @@
+"""scripts/es_perturbation_scale.py: the action change of ES perturbations at theta_0."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).parents[2] / "scripts" / "es_perturbation_scale.py"
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("es_perturbation_scale", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_no_perturbation_moves_nothing(script):
+    m = script.measure("Pendulum-v1", "scn-16", sigma=0.0, members=4, steps=20)
+    assert (m["change"], m["outside"], m["states"]) == (0.0, 0.0, 20)
+    assert 0.0 < m["unperturbed"] < 0.1  # ES's near-zero initial output
+
+
+def test_linear_change_is_sigma_times_the_input_norm(script):
+    """a = K x + b: a perturbation moves an action by sigma (eps_K x + eps_b), whose mean square
+    over members is sigma^2 (|x|^2 + 1); the script's RMS matches it to sampling error."""
+    sigma, members, steps = 0.1, 400, 30
+    m = script.measure("Pendulum-v1", "linear", sigma=sigma, members=members, steps=steps)
+    # the states of a near-zero torque are, to the test's tolerance, those of no torque
+    xs, _ = script.states("Pendulum-v1", lambda x, t: np.zeros((1, 1), np.float32), 0.05, 1,
+                          steps)
+    expected = sigma * np.sqrt(np.mean(np.sum(xs.astype(np.float64) ** 2, axis=1)) + 1)
+    assert m["change"] == pytest.approx(expected, rel=0.1)
+    assert m["params"] == 3 + 1
