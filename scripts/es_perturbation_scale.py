@@ -4,12 +4,14 @@ Usage: python scripts/es_perturbation_scale.py ENV_ID POLICY [POLICY ...]
        [--seed 1] [--members 30] [--sigma 0.1] [--steps 200]
 
 For each policy: ``theta_0`` is the run's initial parameter vector for ``--seed`` (as ``scn train
---algo es --seed N`` draws it) and the states are the first ``--steps`` observations of
-``theta_0``'s own episode from reset seed ``--seed``, normalised as in generation 1 (the
-normaliser at its start: mean 0, variance 1, clip 5). For ``--members`` perturbations
-``theta_0 + sigma eps`` it prints, over those states, the RMS of the action change (all action
-coordinates), the fraction of perturbed action coordinates outside the action space's bounds
-(which the env clips), and the unperturbed actions' RMS. A markdown table, one row per policy.
+--algo es --seed N`` draws it), and every episode starts from reset seed ``--seed`` and lasts at
+most ``--steps`` steps, its observations normalised as in generation 1 (the normaliser at its
+start: mean 0, variance 1, clip 5). For ``--members`` perturbations ``theta_0 + sigma eps`` it
+prints the RMS of the action change (perturbed minus unperturbed action, all coordinates) on the
+states of ``theta_0``'s own episode, the fraction of perturbed action coordinates there outside
+the action space's bounds (which the env clips), the unperturbed actions' RMS; then, along each
+member's own episode, its mean length (at most ``--steps``) and the RMS action change on the
+states it reaches, per window of steps (``WINDOWS``). A markdown table, one row per policy.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from scn.running_stats import standardize
 from scn.trainers.evaluators import perturbation
 
 OBS_CLIP = 5.0  # ESConfig's default clip
+WINDOWS = ((0, 25), (25, 50), (50, 100), (100, 200))  # steps of a member's own episode
 
 
 def states(env_id: str, forward, dt: float, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -57,8 +60,7 @@ def measure(env_id: str, label: str, seed: int = 1, members: int = 30, sigma: fl
     flat, _ = ravel(policy.init(jax.random.key(seed)))
     theta = np.asarray(flat, np.float32)
     base = numpy_forward(policy, layout.stacked(theta[None]), stacked=True)
-    one = lambda x, t: base(x, t)  # noqa: E731 - the unperturbed policy on a batch of one
-    xs, ts = states(env_id, one, dt, seed, steps)
+    xs, ts = states(env_id, base, dt, seed, steps)
     rng = np.random.default_rng(seed)
     thetas = np.stack([theta + np.float32(sigma) * perturbation(s, theta.size)
                        for s in rng.integers(2**31, size=members)])
@@ -69,8 +71,22 @@ def measure(env_id: str, label: str, seed: int = 1, members: int = 30, sigma: fl
                       for x, t in zip(xs, ts, strict=True)])  # [T, members, act]
     change = np.sqrt(np.mean((moved - a0[:, None]) ** 2))
     outside = np.mean((moved < low) | (moved > high))
-    return {"params": theta.size, "states": len(xs), "change": float(change),
-            "outside": float(outside), "unperturbed": float(np.sqrt(np.mean(a0 ** 2)))}
+    out = {"params": theta.size, "states": len(xs), "change": float(change),
+           "outside": float(outside), "unperturbed": float(np.sqrt(np.mean(a0 ** 2)))}
+    # along each member's own episode: the change on the states that member reaches
+    sq = {w: [] for w in WINDOWS}
+    lengths = []
+    for member in thetas:
+        own = numpy_forward(policy, layout.stacked(member[None]), stacked=True)
+        ys, us = states(env_id, own, dt, seed, steps)
+        lengths.append(len(ys))
+        d2 = np.mean((own(ys, us) - base(ys, us)) ** 2, axis=1)  # [T]
+        for lo, hi in WINDOWS:
+            sq[(lo, hi)] += list(d2[lo:hi])
+    out["length"] = float(np.mean(lengths))
+    out |= {f"own {lo}-{hi}": float(np.sqrt(np.mean(v))) if v else float("nan")
+            for (lo, hi), v in sq.items()}
+    return out
 
 
 def main() -> None:
@@ -83,13 +99,17 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=200)
     args = p.parse_args()
     print(f"sigma {args.sigma}, {args.members} perturbations, seed {args.seed}")
-    print("| env | policy | params | states | RMS action change | perturbed actions outside "
-          "the bounds | RMS unperturbed action |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    windows = [f"{lo}-{hi}" for lo, hi in WINDOWS]
+    print("| env | policy | params | RMS action change on theta_0's states | perturbed actions "
+          "outside the bounds | RMS unperturbed action | members' episode steps | RMS action "
+          f"change on the member's own states, steps {' / '.join(windows)} |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |")
     for label in args.policies:
         m = measure(args.env_id, label, args.seed, args.members, args.sigma, args.steps)
-        print(f"| {args.env_id} | {label} | {m['params']} | {m['states']} | {m['change']:.3f} "
-              f"| {m['outside']:.1%} | {m['unperturbed']:.4f} |", flush=True)
+        own = " / ".join(f"{m[f'own {w}']:.2f}" for w in windows)
+        print(f"| {args.env_id} | {label} | {m['params']} | {m['change']:.3f} "
+              f"| {m['outside']:.1%} | {m['unperturbed']:.4f} | {m['length']:.0f} | {own} |",
+              flush=True)
 
 
 if __name__ == "__main__":

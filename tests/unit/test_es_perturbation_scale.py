@@ -19,7 +19,8 @@ def script():
 
 def test_no_perturbation_moves_nothing(script):
     m = script.measure("Pendulum-v1", "scn-16", sigma=0.0, members=4, steps=20)
-    assert (m["change"], m["outside"], m["states"]) == (0.0, 0.0, 20)
+    assert (m["change"], m["outside"], m["states"], m["length"]) == (0.0, 0.0, 20, 20)
+    assert m["own 0-25"] == 0.0 and np.isnan(m["own 25-50"])  # no step past 20
     assert 0.0 < m["unperturbed"] < 0.1  # ES's near-zero initial output
 
 
@@ -34,3 +35,5 @@ def test_linear_change_is_sigma_times_the_input_norm(script):
     expected = sigma * np.sqrt(np.mean(np.sum(xs.astype(np.float64) ** 2, axis=1)) + 1)
     assert m["change"] == pytest.approx(expected, rel=0.1)
     assert m["params"] == 3 + 1
+    # each member plays its own episode (Pendulum never ends early): a change on its own states
+    assert m["length"] == steps and m["own 0-25"] > 0.0
