@@ -315,7 +315,7 @@ def test_learned_structure_compares_the_seeds_both_sides_have(tmp_path):
 def test_aggregates(report):
     _, out, _, _ = report
     rows = read_csv(out / "aggregates.csv")
-    # normalised finals over the aggregated policies' runs (scn-16, mlp-64; linear and mlp-16,
+    # normalised finals over the runs of scn-16 and mlp-64 (linear and mlp-16,
     # at 50-140, are not aggregated and do not lower EnvA's bounds): EnvA 200..500: scn 1/3, 1;
     # EnvB 90..140: scn 0, 0.4; the IQM of four scores is the mean of the middle two
     iqm = row(rows, metric="IQM", policy="scn-16")
