@@ -31,7 +31,7 @@ WINDOWS = ((0, 25), (25, 50), (50, 100), (100, 200))  # steps of a member's own 
 
 
 def states(env_id: str, forward, dt: float, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised observations ``[T, obs]`` and times ``[T]`` of the unperturbed episode."""
+    """Normalised observations ``[T, obs]`` and times ``[T]`` of ``forward``'s episode."""
     env = make_env(env_id)
     low, high = env.action_space.low, env.action_space.high
     obs, _ = env.reset(seed=seed)

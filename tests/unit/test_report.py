@@ -615,7 +615,7 @@ def test_aggregate_bounds_are_the_pairs_so_an_ablation_cannot_rescale_them(tmp_p
     after, _ = iqms(tmp_path)
     assert after["scn-16"] == before["scn-16"] and after["mlp-64"] == before["mlp-64"]
     assert after["linear"] > 1.0  # 5000 is far above the pair's max; IQM of (-4, 16, -22, 98)
-    for seed in (1, 2):  # without MLP-64 on every env: bounds over scn-16 and linear
+    for seed in (1, 2):  # no MLP-64: bounds over every aggregated policy (scn, mlp-32, linear)
         for env in ("EnvA-v0", "EnvB-v0"):
             (tmp_path / run_path(env, "mlp-64", seed) / "summary.json").unlink()
         write_run(tmp_path, "EnvA-v0", "mlp-32", seed, [0] * 100)

@@ -262,7 +262,8 @@ def section_aggregates(rows: list[AggregateRow]) -> str:
     algos_by_norm: dict[str, list[str]] = {}
     for r in rows:
         algos = algos_by_norm.setdefault(r.normalisation, [])
-        algos += [] if r.algo in algos else [r.algo]
+        if r.algo not in algos:
+            algos.append(r.algo)
     where = "; ".join(f"{', '.join(algos)}: {norm}" for norm, algos in algos_by_norm.items())
     text = ("## 7. Aggregates across envs\n\nFinal reward of each finished run, normalised per "
             "(env, algo) by min-max over the finished runs (every seed) of SCN-16 and MLP-64 "
