@@ -30,10 +30,17 @@ def test_linear_change_is_sigma_times_the_input_norm(script):
     sigma, members, steps = 0.1, 400, 30
     m = script.measure("Pendulum-v1", "linear", sigma=sigma, members=members, steps=steps)
     # the states of a near-zero torque are, to the test's tolerance, those of no torque
-    xs, _ = script.states("Pendulum-v1", lambda x, t: np.zeros((1, 1), np.float32), 0.05, 1,
-                          steps)
+    xs, _, _ = script.states("Pendulum-v1", lambda x, t: np.zeros((1, 1), np.float32), 0.05, 1,
+                             steps)
     expected = sigma * np.sqrt(np.mean(np.sum(xs.astype(np.float64) ** 2, axis=1)) + 1)
     assert m["change"] == pytest.approx(expected, rel=0.1)
     assert m["params"] == 3 + 1
     # each member plays its own episode (Pendulum never ends early): a change on its own states
     assert m["length"] == steps and m["own 0-25"] > 0.0
+
+
+def test_bad_policy_label_is_a_one_line_error(script, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        script.main(["Pendulum-v1", "scn-x"])
+    assert exit_info.value.code == 2
+    assert "malformed policy spec 'scn-x'" in capsys.readouterr().err
