@@ -511,22 +511,52 @@ def _report_available() -> bool:
     return importlib.util.find_spec("scn.experiments.report") is not None
 
 
-def print_plan(sweep, out: str, as_json: bool) -> None:
-    """``--dry-run``: every planned run with its full trainer config, and the evaluations."""
+def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> None:
+    """``--dry-run``: every planned run with its full trainer config and what the sweep would do
+    with it given OUT and the archive (start, resume, skip, busy, refuse), then the evaluations
+    (write, after training, skip, blocked) and the counts. Reads, never writes."""
+    from scn.experiments.sweep import preview_sweep
+
+    runs, evals = preview_sweep(sweep, Path(out).absolute(),
+                                None if archive is None else Path(archive).absolute())
     if as_json:
-        print(json.dumps({"experiment": sweep.name, "out": out,
-                          "runs": [c.to_json() for c in sweep.cells],
-                          "evaluations": [e.to_json() for e in sweep.evaluations]}, indent=2))
+        print(json.dumps({"experiment": sweep.name, "out": out, "archive": archive,
+                          "runs": [{**c.to_json(), "action": p.action, "detail": p.detail}
+                                   for c, p in zip(sweep.cells, runs, strict=True)],
+                          "evaluations": [{**e.to_json(), "action": p.action, "detail": p.detail}
+                                          for e, p in zip(sweep.evaluations, evals, strict=True)]},
+                         indent=2))
         return
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> {out} "
           "(dry run: nothing is trained or written)")
-    for c in sweep.cells:
+    for c, p in zip(sweep.cells, runs, strict=True):
         settings = " ".join(f"{k}={v}" for k, v in asdict(c.config).items())
-        print(f"{c.run_dir}: {c.algo} {c.env_id} {c.policy} seed {c.seed}, "
-              f"{c.total_timesteps} steps, backend {c.backend}, checkpoint every "
-              f"{c.checkpoint_every}\n    {c.algo}: {settings}")
-    for e in sweep.evaluations:
-        print(f"{e.output}: {e.kind} of {', '.join(c.run_dir for c in e.sources)}")
+        print(f"{p.action:<8} {c.run_dir}" + (f"  ({p.detail})" if p.detail else ""))
+        print(f"    {c.algo} {c.env_id} {c.policy} seed {c.seed}, {c.total_timesteps} steps, "
+              f"backend {c.backend}, checkpoint every {c.checkpoint_every}\n"
+              f"    {c.algo}: {settings}")
+    for e, p in zip(sweep.evaluations, evals, strict=True):
+        sources = ", ".join(c.run_dir for c in e.sources)
+        print(f"eval {p.action:<14} {e.output}: {e.kind} of {sources}"
+              + (f"  ({p.detail})" if p.detail else ""))
+    print(plan_counts(runs, evals))
+
+
+def plan_counts(runs, evals) -> str:
+    """The dry run's last line: how many runs and evaluations each action gets."""
+    def n(items, action, detail=None):
+        return sum(p.action == action and (detail is None or p.detail.startswith(detail))
+                   for p in items)
+
+    line = (f"would train {n(runs, 'start') + n(runs, 'resume')} of {len(runs)} runs "
+            f"({n(runs, 'start')} to start, {n(runs, 'resume')} to resume), skip "
+            f"{n(runs, 'skip')} ({n(runs, 'skip', 'in the archive')} in the archive), leave "
+            f"{n(runs, 'busy')} busy and refuse {n(runs, 'refuse')}")
+    if evals:
+        line += (f"; evaluations: {n(evals, 'write')} to write now, "
+                 f"{n(evals, 'after training')} after training, {n(evals, 'skip')} to skip, "
+                 f"{n(evals, 'blocked')} blocked")
+    return line
 
 
 def check_archive(archive: str | None) -> None:
@@ -592,7 +622,8 @@ class SweepOptions:
     archive: str | None = None
     """A results archive (scn archive): skip the cells it holds finished with these settings."""
     dry_run: bool = False
-    """Print the planned runs and their full configs; train nothing."""
+    """Print the planned runs, their full configs and what the sweep would do with each (start,
+    resume, skip: finished or in --archive, busy, refuse), then the evaluations; write nothing."""
     json: bool = False
     """With --dry-run: print the plan as JSON."""
 
@@ -610,10 +641,10 @@ class SweepOptions:
                      backend=self.backend)
         check_budgets(cells)
         sweep = Sweep(self.name, cells, (), "custom grid (scn sweep)")
-        if self.dry_run:
-            print_plan(sweep, self.out, self.json)
-            return
         check_archive(self.archive)
+        if self.dry_run:
+            print_plan(sweep, self.out, self.json, self.archive)
+            return
         check_envs(sweep)
         _run_sweep(sweep, self.out, self.executor, self.workers, self.ray_address,
                    self.ray_files, self.ray_runtime_env, self.archive).raise_for_failures()
@@ -673,7 +704,9 @@ class ExperimentRunOptions:
     out: str | None = None
     """Runs directory (default runs/NAME)."""
     dry_run: bool = False
-    """Print the planned runs and their full configs (every field); train nothing."""
+    """Print the planned runs, their full configs (every field) and what the sweep would do with
+    each (start, resume, skip: finished or in --archive, busy, refuse), then the evaluations;
+    write nothing."""
     json: bool = False
     """With --dry-run: print the plan as JSON."""
     report: bool = True
@@ -698,10 +731,10 @@ class ExperimentRunOptions:
             checkpoint_every=self.checkpoint_every)
         check_budgets(sweep.cells)
         out = self.out or f"runs/{self.name}"
-        if self.dry_run:
-            print_plan(sweep, out, self.json)
-            return
         check_archive(self.archive)
+        if self.dry_run:
+            print_plan(sweep, out, self.json, self.archive)
+            return
         check_envs(sweep, experiment.needs)
         result = _run_sweep(sweep, out, self.executor, self.workers, self.ray_address,
                             self.ray_files, self.ray_runtime_env, self.archive)

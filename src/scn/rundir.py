@@ -328,11 +328,12 @@ def _remove_stale_builds(path: Path) -> None:
     """Remove ``.NAME.tmp-PID`` siblings of ``path`` left by processes that are dead."""
     for tmp in path.parent.glob(f".{path.name}.tmp-*"):
         pid = tmp.name.rpartition("-")[2]
-        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -3,15 +3,19 @@ inline executor training a trainer registered only in this process (no subproces
 """
 
 import json
+import os
+import socket
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from scn.cli import main
 from scn.errors import ScnError
 from scn.experiments.sweep import (
     Cell,
+    Evaluation,
     Executor,
     InlineExecutor,
     Job,
@@ -20,6 +24,7 @@ from scn.experiments.sweep import (
     Sweep,
     algos,
     make_executor,
+    preview_sweep,
     run_sweep,
 )
 from scn.trainers.base import Iteration, Trainer, register, unregister
@@ -338,6 +343,93 @@ def test_runs_dir_inside_a_run_directory_is_refused(tmp_path):
     with pytest.raises(ScnError, match="inside the run directory"):
         run_sweep(Sweep("t", (toy(1),)), run / "sweep", executor, echo=lambda _: None)
     assert not (run / "sweep").exists() and executor.closed
+
+
+# -- the dry run's preview -----------------------------------------------------------------------
+def tree(root: Path) -> dict[str, bytes | None]:
+    return {str(p.relative_to(root)): p.read_bytes() if p.is_file() else None
+            for p in sorted(root.rglob("*"))}
+
+
+def test_preview_says_what_the_sweep_then_does_and_touches_nothing(tmp_path):
+    root, archive = tmp_path / "runs", tmp_path / "archive"
+    done, partial, foreign, killed, archived, held, new = (toy(s) for s in range(1, 8))
+    finished_run(root, done)
+    finished_run(root, partial, summary=False).joinpath("progress.csv").write_text(
+        "iteration,timesteps\n1,8\n")
+    (root / foreign.run_dir).mkdir(parents=True)
+    (root / foreign.run_dir / "notes.txt").write_text("mine")
+    (root / killed.run_dir / "checkpoints").mkdir(parents=True)  # killed before config.json
+    finished_run(archive, archived)
+    lock = RunLock.acquire(root / (held.run_dir + ".lock"))
+    written = Evaluation("run", (done,))
+    (root / written.output).parent.mkdir(parents=True)
+    (root / written.output).write_text("{}")
+    evals = (written, Evaluation("run", (done,), module="linear"), Evaluation("run", (new,)),
+             Evaluation("run", (held,)), Evaluation("run", (archived,)))
+    sweep = Sweep("s", (done, partial, foreign, killed, archived, held, new), evals)
+    before = tree(tmp_path)
+    try:
+        runs, ev = preview_sweep(sweep, root, archive)
+        assert tree(tmp_path) == before  # the empty checkpoints/ of the killed run is kept too
+    finally:
+        lock.release()
+    assert [p.path for p in runs] == [c.run_dir for c in sweep.cells]
+    assert [(p.action, p.detail) for p in runs] == [
+        ("skip", "finished earlier"),
+        ("resume", "logged 8 of 16 steps; resumes from its last checkpoint"),
+        ("refuse", "holds files but no config.json: not a run directory; left as is"),
+        ("start", ""),
+        ("skip", f"in the archive {archive}"),
+        ("busy", f"locked by {os.getpid()} {socket.gethostname()}"),
+        ("start", "")]
+    assert [(p.path, p.action) for p in ev] == [
+        (written.output, "skip"), (evals[1].output, "write"), (evals[2].output, "after training"),
+        (evals[3].output, "blocked"), (evals[4].output, "write")]
+    assert ev[3].detail == f"waits for {held.run_dir}"
+    # what the sweep then does, run by run (busy is gone: the lock was released)
+    lines: list[str] = []
+    run_sweep(Sweep("s", sweep.cells), root, FakeExecutor(), lines.append, archive)
+    said = {p.path: p.action for p in runs}
+    did = {ln.split()[2]: ln.split()[1] for ln in lines if ln.startswith("[")}
+    words = {"skip": "skipped", "resume": "resumed", "refuse": "failed", "start": "done"}
+    assert {d: words.get(a, "done") for d, a in said.items()} == did
+
+
+def test_preview_ignores_a_dead_holders_lock_and_refuses_a_root_inside_a_run(tmp_path):
+    c = toy(1)
+    lock_path = tmp_path / (c.run_dir + ".lock")
+    lock_path.parent.mkdir(parents=True)
+    lock_path.write_text(f"999999999 {socket.gethostname()} abc\n")  # a killed sweep's
+    assert RunLock.live_holder(lock_path) is None
+    assert [p.action for p in preview_sweep(Sweep("s", (c,)), tmp_path)[0]] == ["start"]
+    lock_path.write_text("999999999 another-host abc\n")  # cannot be checked from here
+    assert RunLock.live_holder(lock_path) == "999999999 another-host"
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(ScnError, match="inside the run directory"):
+        preview_sweep(Sweep("s", (c,)), tmp_path / "sweep")
+
+
+def test_dry_run_prints_each_runs_action_and_the_counts(tmp_path, capsys):
+    root, archive = tmp_path / "runs", tmp_path / "archive"
+    finished_run(archive, toy(1))
+    finished_run(root, toy(2), summary=False)
+    argv = ["sweep", "--algos", "toy", "--envs", "Toy-v0", "--policies", "mlp-4", "--seeds",
+            "1", "2", "3", "--budget", "16", "--out", str(root), "--archive", str(archive),
+            "--dry-run"]
+    before = tree(tmp_path)
+    main(argv)
+    out = capsys.readouterr().out.splitlines()
+    assert [ln.split()[0] for ln in out[1:-1:3]] == ["skip", "resume", "start"]
+    assert out[-1] == ("would train 2 of 3 runs (1 to start, 1 to resume), skip 1 (1 in the "
+                       "archive), leave 0 busy and refuse 0")
+    main([*argv, "--json"])
+    plan = json.loads(capsys.readouterr().out)
+    assert [r["action"] for r in plan["runs"]] == ["skip", "resume", "start"]
+    assert tree(tmp_path) == before
+    with pytest.raises(SystemExit) as err:  # a missing archive: exit 2 before anything else
+        main([*argv[:-3], "--archive", str(tmp_path / "nowhere"), "--dry-run"])
+    assert err.value.code == 2 and "--archive" in capsys.readouterr().err
 
 
 # -- seeds of a JAX-env cell as one job ----------------------------------------------------------

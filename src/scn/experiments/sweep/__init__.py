@@ -41,9 +41,10 @@ exclusive ``flock`` on ``seed-<n>.lock`` while the run trains (``locks.py``); a 
 live process is reported as ``busy`` and left to its owner.
 
 Modules, by concern: ``grid`` (``Cell``, ``Evaluation``, ``Sweep``), ``manifest`` (sweep.json),
-``plan`` (what to do with a run directory), ``locks``, ``executors`` (local, inline),
-``ray_executor`` and ``travel`` (runs shipped between Ray nodes and the driver), ``scheduler``
-(``run_sweep``) and ``evaluations``. Every public name is re-exported here.
+``plan`` (what to do with a run directory; ``preview_sweep``, what a sweep would do, for
+``--dry-run``), ``locks``, ``executors`` (local, inline), ``ray_executor`` and ``travel`` (runs
+shipped between Ray nodes and the driver), ``scheduler`` (``run_sweep``) and ``evaluations``.
+Every public name is re-exported here.
 """
 
 from __future__ import annotations
@@ -80,16 +81,15 @@ from scn.experiments.sweep.grid import (
 )
 from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import MANIFEST, load_manifest, write_manifest
-from scn.experiments.sweep.plan import Plan, plan_run
+from scn.experiments.sweep.plan import Plan, Preview, in_archive, plan_run, preview_sweep
 from scn.experiments.sweep.ray_executor import RayExecutor
 from scn.experiments.sweep.scheduler import Scheduler, SweepResult, run_sweep
 
 __all__ = [
     "EXECUTORS", "MANIFEST", "MANIFEST_FORMAT", "Algo", "Cell", "Echo", "Evaluation",
     "EvaluationCounts", "Executor", "InlineExecutor", "Job", "LocalExecutor", "Module", "Noise",
-    "Outcome", "Plan", "RayExecutor", "RunLock", "Scheduler", "Sweep", "SweepResult", "algos",
-    "error_line", "evaluate_one", "load_manifest", "make_executor",
-    "non_default_fields", "plan_run", "run_evaluations", "run_sweep", "run_train_command",
-    "train_command", "with_overrides", "write_manifest",
+    "Outcome", "Plan", "Preview", "RayExecutor", "RunLock", "Scheduler", "Sweep", "SweepResult",
+    "algos", "error_line", "evaluate_one", "in_archive", "load_manifest", "make_executor",
+    "non_default_fields", "plan_run", "preview_sweep", "run_evaluations", "run_sweep",
+    "run_train_command", "train_command", "with_overrides", "write_manifest",
 ]
-

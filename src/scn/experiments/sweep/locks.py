@@ -15,6 +15,7 @@ import socket
 from pathlib import Path
 
 from scn.errors import ScnError
+from scn.rundir import pid_alive
 
 
 class RunLock:
@@ -62,6 +63,24 @@ class RunLock:
         except OSError:
             return "another process"
 
+    @staticmethod
+    def live_holder(path: Path) -> str | None:
+        """Who holds it (``PID HOST``) if a live process may, else None; read-only, so that a
+        preview never competes with a sweep for the lock. A holder on another host counts as
+        live (its pid cannot be checked from here)."""
+        try:
+            words = path.read_text().split()
+        except FileNotFoundError:
+            return None
+        except OSError:
+            return "another process"
+        if not words:
+            return "another process"  # being taken: the holder writes its line after the flock
+        pid, host = words[0], words[1] if len(words) > 1 else ""
+        if host == socket.gethostname() and pid.isdigit() and not pid_alive(int(pid)):
+            return None
+        return " ".join(words[:2])
+
     @property
     def held(self) -> bool:
         return self.fd >= 0
@@ -87,3 +106,4 @@ class RunLock:
             self.path.unlink()
         os.close(self.fd)
         self.fd = -1
+

@@ -1,4 +1,5 @@
-"""``plan_run``: what a sweep does with a cell's run directory, decided from the directory alone.
+"""``plan_run``: what a sweep does with a cell's run directory, decided from the directory alone;
+``preview_sweep``: what a whole sweep would do, for ``--dry-run``.
 
 A sweep may meet anything under its runs directory (a finished run, one killed mid-training, a
 run started with other settings, someone's unrelated files), and must never damage what it did
@@ -13,8 +14,19 @@ from pathlib import Path
 from typing import Literal
 
 from scn.errors import ScnError
-from scn.experiments.sweep.grid import Cell
-from scn.rundir import CHECKPOINTS, CONFIG, SUMMARY, config_diff, read_config
+from scn.experiments.archive import archived_run
+from scn.experiments.sweep.evaluations import source_dir
+from scn.experiments.sweep.grid import Cell, Sweep
+from scn.experiments.sweep.locks import RunLock
+from scn.rundir import (
+    CHECKPOINTS,
+    CONFIG,
+    SUMMARY,
+    config_diff,
+    is_run_dir,
+    last_progress_timesteps,
+    read_config,
+)
 
 
 @dataclass(frozen=True)
@@ -25,8 +37,9 @@ class Plan:
     reason: str = ""
 
 
-def plan_run(cell: Cell, path: Path) -> Plan:
-    """Decide from the directory alone; never changes anything but an empty leftover dir.
+def plan_run(cell: Cell, path: Path, tidy: bool = True) -> Plan:
+    """Decide from the directory alone; never changes anything but an empty leftover dir (and
+    not that with ``tidy=False``).
 
     A run with a matching ``config.json`` and no summary is resumed (the trainer starts it again
     from its first step when it has no checkpoint yet). A setting added after the run was
@@ -40,7 +53,8 @@ def plan_run(cell: Cell, path: Path) -> Plan:
         entries = list(path.iterdir())
         ckpt = path / CHECKPOINTS
         if entries == [ckpt] and ckpt.is_dir() and not any(ckpt.iterdir()):
-            ckpt.rmdir()  # a run killed between creating its directory and writing config.json
+            if tidy:
+                ckpt.rmdir()  # a run killed between creating its directory and config.json
             entries = []
         if not entries:
             return Plan("start")
@@ -56,3 +70,77 @@ def plan_run(cell: Cell, path: Path) -> Plan:
     if (path / SUMMARY).is_file():
         return Plan("skip")
     return Plan("resume")
+
+
+def check_runs_root(root: Path) -> None:
+    """A ScnError if ``root`` is a run directory or inside one."""
+    inside = next((p for p in (root, *root.parents) if is_run_dir(p)), None)
+    if inside is not None:
+        raise ScnError(f"{root} is inside the run directory {inside}: a sweep's runs directory "
+                       "holds run directories, choose one outside any run")
+
+
+def in_archive(cell: Cell, path: Path, archive: Path | None) -> bool:
+    """Whether the sweep skips ``cell`` for ``archive``: its run is not under the runs directory
+    and the archive holds it finished with the same settings."""
+    return (archive is not None and not path.exists()
+            and archived_run(archive, cell.run_dir, cell.expected_config(),
+                             cell.default_config()) is not None)
+
+
+@dataclass(frozen=True)
+class Preview:
+    """What ``run_sweep`` would do with one run (``start``, ``resume``, ``skip``, ``busy``,
+    ``refuse``) or one evaluation (``write``, ``after training``, ``skip``, ``blocked``)."""
+
+    path: str  # relative to the runs directory
+    action: str
+    detail: str = ""
+
+
+def preview_sweep(sweep: Sweep, root: Path, archive: Path | None = None
+                  ) -> tuple[list[Preview], list[Preview]]:
+    """The runs' and the evaluations' previews, in the sweep's order; reads, never writes.
+
+    As ``run_sweep`` decides at its start: the archive first, then the lock, then ``plan_run``.
+    An evaluation whose runs are all finished is written at once, one whose runs train first
+    after training, one with a run that is refused or another sweep's is blocked (this sweep
+    leaves it for a later one)."""
+    check_runs_root(root)
+    runs, state = [], {}
+    for cell in sweep.cells:
+        path = root / cell.run_dir
+        holder = RunLock.live_holder(path.with_name(path.name + ".lock"))
+        if in_archive(cell, path, archive):
+            p = Preview(cell.run_dir, "skip", f"in the archive {archive}")
+        elif holder is not None:
+            p = Preview(cell.run_dir, "busy", f"locked by {holder}")
+        else:
+            plan = plan_run(cell, path, tidy=False)
+            if plan.action == "skip":
+                p = Preview(cell.run_dir, "skip", "finished earlier")
+            elif plan.action == "resume":
+                logged = last_progress_timesteps(path)
+                p = Preview(cell.run_dir, "resume", f"logged {logged or 0:,} of "
+                            f"{cell.total_timesteps:,} steps; resumes from its last checkpoint")
+            else:
+                p = Preview(cell.run_dir, plan.action, plan.reason)
+        runs.append(p)
+        state[cell.run_dir] = p.action
+    evals = []
+    for ev in sweep.evaluations:
+        if (root / ev.output).exists():
+            evals.append(Preview(ev.output, "skip", "written earlier"))
+        elif archive is not None and (archive / ev.output).exists():
+            evals.append(Preview(ev.output, "skip", f"in the archive {archive}"))
+        else:
+            pending = [c.run_dir for c in ev.sources
+                       if not (source_dir(c, root, archive) / SUMMARY).is_file()]
+            stuck = [d for d in pending if state[d] not in ("start", "resume")]
+            if stuck:
+                evals.append(Preview(ev.output, "blocked", "waits for " + ", ".join(stuck)))
+            elif pending:
+                evals.append(Preview(ev.output, "after training"))
+            else:
+                evals.append(Preview(ev.output, "write"))
+    return runs, evals

@@ -15,14 +15,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from scn.errors import ScnError
-from scn.experiments.archive import archived_run
 from scn.experiments.sweep.evaluations import Echo, run_evaluations
 from scn.experiments.sweep.executors import Executor, Job, Outcome
 from scn.experiments.sweep.grid import Cell, Sweep
 from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import write_manifest
-from scn.experiments.sweep.plan import plan_run
-from scn.rundir import is_run_dir, read_summary
+from scn.experiments.sweep.plan import check_runs_root, in_archive, plan_run
+from scn.rundir import read_summary
 
 
 def remove_temporary_files(run_dir: Path) -> None:
@@ -139,9 +138,7 @@ class Scheduler:
         """Lock and plan one cell: its job, or None when it needs no training (or may not have
         it; reported)."""
         path = self.root / cell.run_dir
-        if (self.archive is not None and not path.exists()
-                and archived_run(self.archive, cell.run_dir, cell.expected_config(),
-                                 cell.default_config())):
+        if in_archive(cell, path, self.archive):
             self.result.skipped += 1
             self.report(index, "skipped", cell, f"(in the archive {self.archive})")
             return None
@@ -234,11 +231,11 @@ def run_sweep(sweep: Sweep, runs_dir: str | os.PathLike, executor: Executor,
     with each handled entry's status.
     """
     root = Path(runs_dir).absolute()
-    inside = next((p for p in (root, *root.parents) if is_run_dir(p)), None)
-    if inside is not None:
+    try:
+        check_runs_root(root)
+    except ScnError:
         executor.close()
-        raise ScnError(f"{root} is inside the run directory {inside}: a sweep's runs directory "
-                       "holds run directories, choose one outside any run")
+        raise
     root.mkdir(parents=True, exist_ok=True)
     RunLock.remove_stale(root)
     write_manifest(sweep, root)
