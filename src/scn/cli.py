@@ -543,15 +543,16 @@ def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> No
 
 
 def plan_counts(runs, evals) -> str:
-    """The dry run's last line: how many runs and evaluations each action gets."""
+    """How many runs and evaluations each action gets (a dry run's last line, a sweep's
+    second)."""
     def n(items, action, detail=None):
         return sum(p.action == action and (detail is None or p.detail.startswith(detail))
                    for p in items)
 
-    line = (f"would train {n(runs, 'start') + n(runs, 'resume')} of {len(runs)} runs "
-            f"({n(runs, 'start')} to start, {n(runs, 'resume')} to resume), skip "
-            f"{n(runs, 'skip')} ({n(runs, 'skip', 'in the archive')} in the archive), leave "
-            f"{n(runs, 'busy')} busy and refuse {n(runs, 'refuse')}")
+    line = (f"plan: {n(runs, 'start') + n(runs, 'resume')} of {len(runs)} runs to train "
+            f"({n(runs, 'start')} to start, {n(runs, 'resume')} to resume), {n(runs, 'skip')} to "
+            f"skip ({n(runs, 'skip', 'in the archive')} in the archive), {n(runs, 'busy')} busy, "
+            f"{n(runs, 'refuse')} refused")
     if evals:
         line += (f"; evaluations: {n(evals, 'write')} to write now, "
                  f"{n(evals, 'after training')} after training, {n(evals, 'skip')} to skip, "
@@ -569,12 +570,16 @@ def check_archive(archive: str | None) -> None:
 def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
                ray_files: str | None = None, ray_runtime_env: str | None = None,
                archive: str | None = None):
-    from scn.experiments.sweep import make_executor, run_sweep
+    from scn.experiments.sweep import make_executor, preview_sweep, run_sweep
 
+    with os_errors_in(f"the runs directory {out}"):
+        counts = plan_counts(*preview_sweep(sweep, Path(out).absolute(),
+                                            None if archive is None else Path(archive).absolute()))
     ex = make_executor(executor, workers, ray_address, ray_files, ray_runtime_env)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)"
-          + (f"; cells in the archive {archive} are skipped" if archive else ""), flush=True)
+          + (f"; cells in the archive {archive} are skipped" if archive else ""))
+    print(counts, flush=True)
     with os_errors_in(f"the runs directory {out}"):
         return run_sweep(sweep, out, ex, archive=archive)
 

@@ -410,7 +410,8 @@ def test_preview_ignores_a_dead_holders_lock_and_refuses_a_root_inside_a_run(tmp
         preview_sweep(Sweep("s", (c,)), tmp_path / "sweep")
 
 
-def test_dry_run_prints_each_runs_action_and_the_counts(tmp_path, capsys):
+def test_dry_run_prints_each_runs_action_and_the_sweep_its_counts(tmp_path, capsys,
+                                                                  monkeypatch):
     root, archive = tmp_path / "runs", tmp_path / "archive"
     finished_run(archive, toy(1))
     finished_run(root, toy(2), summary=False)
@@ -421,8 +422,8 @@ def test_dry_run_prints_each_runs_action_and_the_counts(tmp_path, capsys):
     main(argv)
     out = capsys.readouterr().out.splitlines()
     assert [ln.split()[0] for ln in out[1:-1:3]] == ["skip", "resume", "start"]
-    assert out[-1] == ("would train 2 of 3 runs (1 to start, 1 to resume), skip 1 (1 in the "
-                       "archive), leave 0 busy and refuse 0")
+    assert out[-1] == ("plan: 2 of 3 runs to train (1 to start, 1 to resume), 1 to skip (1 in "
+                       "the archive), 0 busy, 0 refused")
     main([*argv, "--json"])
     plan = json.loads(capsys.readouterr().out)
     assert [r["action"] for r in plan["runs"]] == ["skip", "resume", "start"]
@@ -430,6 +431,11 @@ def test_dry_run_prints_each_runs_action_and_the_counts(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:  # a missing archive: exit 2 before anything else
         main([*argv[:-3], "--archive", str(tmp_path / "nowhere"), "--dry-run"])
     assert err.value.code == 2 and "--archive" in capsys.readouterr().err
+    monkeypatch.setattr("scn.experiments.sets.check_envs", lambda *a: None)  # Toy-v0
+    main([*argv[:-1], "--executor", "inline"])  # the sweep itself says its plan first
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1] == out[-1] and lines[-1].startswith("sweep sweep: 3 runs: 1 done, 1 resumed, "
+                                                        "1 skipped")
 
 
 # -- seeds of a JAX-env cell as one job ----------------------------------------------------------
