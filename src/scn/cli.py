@@ -16,6 +16,7 @@ import json
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, make_dataclass
 from pathlib import Path
@@ -515,10 +516,7 @@ def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> No
     """``--dry-run``: every planned run with its full trainer config and what the sweep would do
     with it given OUT and the archive (start, resume, skip, busy, refuse), then the evaluations
     (write, after training, skip, blocked) and the counts. Reads, never writes."""
-    from scn.experiments.sweep import preview_sweep
-
-    runs, evals = preview_sweep(sweep, Path(out).absolute(),
-                                None if archive is None else Path(archive).absolute())
+    runs, evals = preview(sweep, out, archive)
     if as_json:
         print(json.dumps({"experiment": sweep.name, "out": out, "archive": archive,
                           "runs": [{**c.to_json(), "action": p.action, "detail": p.detail}
@@ -542,21 +540,26 @@ def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> No
     print(plan_counts(runs, evals))
 
 
+def preview(sweep, out: str, archive: str | None):
+    """What the sweep would do with each run and evaluation (``preview_sweep``), read-only."""
+    from scn.experiments.sweep import preview_sweep
+
+    with os_errors_in(f"the runs directory {out}"):
+        return preview_sweep(sweep, Path(out).absolute(),
+                             None if archive is None else Path(archive).absolute())
+
+
 def plan_counts(runs, evals) -> str:
     """How many runs and evaluations each action gets (a dry run's last line, a sweep's
     second)."""
-    def n(items, action, detail=None):
-        return sum(p.action == action and (detail is None or p.detail.startswith(detail))
-                   for p in items)
-
-    line = (f"plan: {n(runs, 'start') + n(runs, 'resume')} of {len(runs)} runs to train "
-            f"({n(runs, 'start')} to start, {n(runs, 'resume')} to resume), {n(runs, 'skip')} to "
-            f"skip ({n(runs, 'skip', 'in the archive')} in the archive), {n(runs, 'busy')} busy, "
-            f"{n(runs, 'refuse')} refused")
+    run, ev = Counter(p.action for p in runs), Counter(p.action for p in evals)
+    archived = sum(p.action == "skip" and p.detail.startswith("in the archive") for p in runs)
+    line = (f"plan: {run['start'] + run['resume']} of {len(runs)} runs to train "
+            f"({run['start']} to start, {run['resume']} to resume), {run['skip']} to skip "
+            f"({archived} in the archive), {run['busy']} busy, {run['refuse']} refused")
     if evals:
-        line += (f"; evaluations: {n(evals, 'write')} to write now, "
-                 f"{n(evals, 'after training')} after training, {n(evals, 'skip')} to skip, "
-                 f"{n(evals, 'blocked')} blocked")
+        line += (f"; evaluations: {ev['write']} to write now, {ev['after training']} after "
+                 f"training, {ev['skip']} to skip, {ev['blocked']} blocked")
     return line
 
 
@@ -570,11 +573,9 @@ def check_archive(archive: str | None) -> None:
 def _run_sweep(sweep, out: str, executor: str, workers: int | None, ray_address: str | None,
                ray_files: str | None = None, ray_runtime_env: str | None = None,
                archive: str | None = None):
-    from scn.experiments.sweep import make_executor, preview_sweep, run_sweep
+    from scn.experiments.sweep import make_executor, run_sweep
 
-    with os_errors_in(f"the runs directory {out}"):
-        counts = plan_counts(*preview_sweep(sweep, Path(out).absolute(),
-                                            None if archive is None else Path(archive).absolute()))
+    counts = plan_counts(*preview(sweep, out, archive))
     ex = make_executor(executor, workers, ray_address, ray_files, ray_runtime_env)
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> "
           f"{out} ({executor} executor, {ex.slots} at a time)"

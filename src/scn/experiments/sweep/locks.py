@@ -106,4 +106,3 @@ class RunLock:
             self.path.unlink()
         os.close(self.fd)
         self.fd = -1
-
