@@ -1,6 +1,8 @@
 """Shared fixtures: the JAX compilation cache of CLI subprocesses, the ``scn`` CLI as a
-subprocess, SIGKILL at a given progress row, and a tiny JAX-native env."""
+subprocess, SIGKILL at a given progress row, a tiny JAX-native env, and a script of
+``scripts/`` loaded as a module."""
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -34,6 +36,17 @@ def _shared_jax_compile_cache(tmp_path_factory):
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
+
+
+@pytest.fixture(scope="module")
+def script(request):
+    """``scripts/NAME.py`` as a module, NAME being the test module's ``SCRIPT``."""
+    name = request.module.SCRIPT
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).parents[1] / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def run_scn(*args: str, timeout: float = 300, env: dict | None = None):

@@ -1,21 +1,8 @@
 """scripts/ablation_table.py: the docs' ablation table from the CSVs the report writes."""
 
-import importlib.util
-from pathlib import Path
-
-import pytest
-
 from scn.experiments.report.rows import AblationRow, StructureRow, write_csv
 
-SCRIPT = Path(__file__).parents[2] / "scripts" / "ablation_table.py"
-
-
-@pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("ablation_table", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+SCRIPT = "ablation_table"  # the conftest fixture ``script`` loads it
 
 
 def test_rows_per_env_with_near_zero_references_marked(script, tmp_path):

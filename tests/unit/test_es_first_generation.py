@@ -1,18 +1,10 @@
 """scripts/es_first_generation.py: the first generation's numbers against the run's, per policy."""
 
 import gzip
-import importlib.util
 import json
 from pathlib import Path
 
-SCRIPT = Path(__file__).parents[2] / "scripts" / "es_first_generation.py"
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("es_first_generation", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+SCRIPT = "es_first_generation"  # the conftest fixture ``script`` loads it
 
 
 def write_run(root: Path, policy: str, seed: int, rows: list[tuple], algo: str = "es",
@@ -29,7 +21,8 @@ def write_run(root: Path, policy: str, seed: int, rows: list[tuple], algo: str =
         (d / "progress.csv").write_text(text)
 
 
-def test_first_generation_against_the_whole_run_mean_over_seeds_once_each(tmp_path, capsys):
+def test_first_generation_against_the_whole_run_mean_over_seeds_once_each(script, tmp_path,
+                                                                       capsys):
     runs, archive = tmp_path / "runs", tmp_path / "archive"
     write_run(runs, "scn-16", 1, [(1, 6000, 60, -100.0, 900.0), (2, 9000, 120, -50.0, 5.0)])
     write_run(archive, "scn-16", 1, [(1, 6000, 60, -100.0, 900.0), (2, 9000, 120, -50.0, 5.0)],
@@ -38,7 +31,7 @@ def test_first_generation_against_the_whole_run_mean_over_seeds_once_each(tmp_pa
               archived=True)
     write_run(runs, "mlp-64", 1, [])              # logged no generation: left out
     write_run(runs, "scn-16", 3, [(1, 1, 1, 1.0, 1.0)], algo="ppo")  # not ES: left out
-    load_script().main([str(runs), str(archive)])
+    script.main([str(runs), str(archive)])
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 3
     # generation 1: returns -100 and 300, 100 and 200 steps per episode; whole run 75 and 250

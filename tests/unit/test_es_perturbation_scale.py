@@ -1,20 +1,9 @@
 """scripts/es_perturbation_scale.py: the action change of ES perturbations at theta_0."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).parents[2] / "scripts" / "es_perturbation_scale.py"
-
-
-@pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("es_perturbation_scale", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+SCRIPT = "es_perturbation_scale"  # the conftest fixture ``script`` loads it
 
 
 def test_no_perturbation_moves_nothing(script):

@@ -1,23 +1,12 @@
 """scripts/reward_terms.py: a policy's return split into the env's reward terms."""
 
-import importlib.util
-from pathlib import Path
-
 import jax
 import pytest
 
 from scn.envs import make_env
 from scn.policies import make_policy, save_policy
 
-SCRIPT = Path(__file__).parents[2] / "scripts" / "reward_terms.py"
-
-
-@pytest.fixture(scope="module")
-def script():
-    spec = importlib.util.spec_from_file_location("reward_terms", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+SCRIPT = "reward_terms"  # the conftest fixture ``script`` loads it
 
 
 def test_terms_add_up_to_the_return(script, tmp_path):
