@@ -41,6 +41,7 @@ from functools import cache
 import gymnasium as gym
 import numpy as np
 
+from scn.envs.ids import base_env_id, split_env_id
 from scn.envs.vector import Episode, HostEnvs
 from scn.errors import ScnError
 
@@ -73,7 +74,7 @@ def game_of(env_id: str) -> str:
 
 
 def is_atari_id(env_id: str) -> bool:
-    return env_id.endswith(SUFFIX)
+    return base_env_id(env_id).endswith(SUFFIX)
 
 
 def check_atari_id(env_id: str) -> None:
@@ -329,7 +330,8 @@ def make_atari(env_id: str, training: bool = True, **kwargs) -> gym.Env:
     from scn.envs.make import check_env_id
 
     check_env_id(env_id)
-    return wrap_deepmind(gym.make(env_id, **kwargs), training)
+    base, own = split_env_id(env_id)
+    return wrap_deepmind(gym.make(base, **own, **kwargs), training)
 
 
 # -- the training vector env -------------------------------------------------------------------

@@ -5,6 +5,8 @@ how its ids are registered with Gymnasium, and what is done to each env made (se
 ``make_env``, the vector envs (``scn.envs.vector``) and the missing-extra messages all read
 ``FAMILIES``; a new family (e.g. Atari preprocessing) is one ``register_family``
 call. Ids of no family are plain Gymnasium ids (classic control, anything the user registered).
+An id may carry keyword arguments for ``gymnasium.make`` (``Ant-v5@include_cfrc_ext_in_observation=
+False``, ``scn.envs.ids``); families match, check and register the id without them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 
+from scn.envs.ids import base_env_id, split_env_id
 from scn.envs.jax_envs import RETIRED_IDS
 from scn.errors import ScnError, require
 
@@ -121,12 +124,15 @@ def register_family(family: EnvFamily) -> EnvFamily:
 
 def family_of(env_id: str) -> EnvFamily | None:
     """The family an env id belongs to (None: a plain Gymnasium id)."""
-    return next((f for f in FAMILIES if f.matches(env_id)), None)
+    base = base_env_id(env_id)
+    return next((f for f in FAMILIES if f.matches(base)), None)
 
 
 def check_env_id(env_id: str) -> EnvFamily | None:
     """Raise a ScnError for an unknown env id (naming the closest known ids) or one whose
-    simulator is not installed (naming the extra); returns its family."""
+    simulator is not installed (naming the extra); returns its family. Keyword arguments are
+    checked when the env is made (``make_env``)."""
+    env_id = split_env_id(env_id)[0]
     if env_id in RETIRED_IDS:
         raise ScnError(f"{env_id} is retired (its episodes changed): use {RETIRED_IDS[env_id]}")
     family = family_of(env_id)
@@ -143,12 +149,18 @@ def check_env_id(env_id: str) -> EnvFamily | None:
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
-    """``gymnasium.make`` with the family's setup and wrappers, and one-line errors."""
+    """``gymnasium.make`` with the family's setup and wrappers, and one-line errors; the id's own
+    keyword arguments are passed on, and ``kwargs`` beside them (e.g. ``render_mode``)."""
     family = check_env_id(env_id)
     if family is not None and family.setup is not None:
         family.setup()
+    base, own = split_env_id(env_id)
     try:
-        env = gym.make(env_id, **kwargs)
+        env = gym.make(base, **own, **kwargs)
+    except TypeError as e:
+        if not own:
+            raise
+        raise ScnError(f"{base} does not take the keyword arguments of {env_id!r} ({e})") from e
     except gym.error.DependencyNotInstalled as e:
         extra = family.extra if family is not None and family.extra else "dev"
         raise ScnError(f"{env_id} needs an optional dependency that is not installed ({e}): "

@@ -25,6 +25,7 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
+from scn.envs.ids import SEPARATOR
 from scn.envs.make import make_env
 from scn.errors import ScnError, require
 
@@ -172,6 +173,9 @@ class EnvpoolEnvs(HostEnvs):
         require("envpool", "envpool", "backend 'envpool'")
         import envpool
 
+        if SEPARATOR in env_id:
+            raise ScnError(f"envpool takes no Gymnasium keyword arguments ({env_id!r}); use "
+                           "backend 'gymnasium'")
         if env_id not in envpool.list_all_envs():
             raise ScnError(f"envpool has no task {env_id!r}; use backend 'gymnasium'")
         self.env = envpool.make_gymnasium(env_id, num_envs=num_envs, seed=seed)

@@ -36,6 +36,8 @@ class RunSpec:
     """What to train: one cell of an experiment grid. Validated on construction."""
 
     env_id: str
+    """A Gymnasium id, with keyword arguments for ``gymnasium.make`` if any (``Ant-v5@KEY=VALUE``,
+    ``scn.envs.ids``; stored in its canonical spelling)."""
     policy: str
     seed: int
     total_timesteps: int
@@ -46,6 +48,10 @@ class RunSpec:
     checkpointed."""
 
     def __post_init__(self):
+        if "@" in self.env_id:  # keyword arguments: one spelling, one run directory
+            from scn.envs.ids import canonical_env_id
+
+            object.__setattr__(self, "env_id", canonical_env_id(self.env_id))
         if self.total_timesteps < 1:
             raise ScnError(f"total_timesteps must be positive, got {self.total_timesteps}")
         if self.seed < 0:

@@ -89,7 +89,8 @@ class Cell:
         if self.backend not in trainer.backends:
             raise ScnError(f"{self.algo} supports the backends {', '.join(trainer.backends)}, "
                            f"not {self.backend!r}")
-        self.run_spec()  # budget, seed, checkpoint_every
+        # budget, seed, checkpoint_every; an env id with keyword arguments in its one spelling
+        object.__setattr__(self, "env_id", self.run_spec().env_id)
         spec = parse_spec(self.policy, trainer.policy_family)
         if trainer.policy_family == "es" and spec.cnn:
             raise ScnError(f"{self.policy} is not available for {self.algo.upper()}: its "
