@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from scn.envs import env_spaces, family_of, make_env
+from scn.envs import env_spaces, family_of, is_jax_env, make_env, make_jax_env
 from scn.envs.atari import is_atari_id
 from scn.envs.ids import base_env_id, canonical_env_id, split_env_id
 from scn.envs.vector import make_host_envs
@@ -94,3 +94,13 @@ def test_envpool_refuses_arguments():
     pytest.importorskip("envpool")
     with pytest.raises(ScnError, match="envpool takes no Gymnasium keyword arguments"):
         make_host_envs(HOPPER_XPOS, 2, seed=0, backend="envpool")
+
+
+def test_a_driving_variant_is_the_same_scenario_with_other_parameters():
+    variant = "scn/Merge-v1@observed_agents=2"
+    assert is_jax_env(variant) and family_of(variant).name == "driving"
+    assert make_jax_env("scn/Merge-v1").obs_size == 52
+    assert make_jax_env(variant).obs_size == 24  # two observed cars instead of six
+    assert make_env(variant).observation_space.shape == (24,)
+    with pytest.raises(ScnError, match="unknown merge parameter"):
+        make_jax_env("scn/Merge-v1@no_such=1")

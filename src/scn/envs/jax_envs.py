@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from scn.envs.ids import base_env_id, split_env_id
 from scn.errors import ScnError
 
 # env id -> (factory, keyword arguments); "module:function" factories are imported lazily (JAX is
@@ -45,7 +46,8 @@ def register_jax_env(env_id: str, factory: str | Callable, **kwargs: Any) -> Non
 
 
 def is_jax_env(env_id: str) -> bool:
-    return env_id in _REGISTRY
+    """Whether an id (keyword arguments aside) names a JAX-native env."""
+    return base_env_id(env_id) in _REGISTRY
 
 
 def jax_env_ids() -> list[str]:
@@ -53,12 +55,15 @@ def jax_env_ids() -> list[str]:
 
 
 def make_jax_env(env_id: str, **overrides: Any):
-    """The functional env of a JAX-native id; ``overrides`` are scenario parameters."""
-    if env_id not in _REGISTRY:
+    """The functional env of a JAX-native id; ``overrides`` and the id's own keyword arguments
+    (``scn/Merge-v1@num_traffic=4``) are scenario parameters."""
+    base, own = split_env_id(env_id)
+    if base not in _REGISTRY:
         raise ScnError(f"{env_id!r} is not a JAX-native env: accepted: {', '.join(jax_env_ids())}")
     import importlib
 
-    factory, kwargs = _REGISTRY[env_id]
+    factory, kwargs = _REGISTRY[base]
+    kwargs = {**kwargs, **own}
     if isinstance(factory, str):
         module, name = factory.split(":")
         factory = getattr(importlib.import_module(module), name)
