@@ -14,6 +14,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import sys
 import time
 from collections import Counter
@@ -172,7 +173,7 @@ class TrainOptions:
     """
 
     env: str
-    """Env id, e.g. HalfCheetah-v5."""
+    """Env id, e.g. HalfCheetah-v5; Gymnasium keyword arguments after @: Ant-v5@KEY=VALUE,...."""
     policy: str = "scn-16"
     """Policy spec: scn-16, mlp-64, mlp-16, linear, loco-16, scn-32x32, ..."""
     seed: int = 1
@@ -483,11 +484,26 @@ class EvalCmd:
 
 
 # -- sweeps and experiment sets (scn.experiments.sweep / sets) ---------------------------------
+_KEY_AHEAD = re.compile(r"\s*[A-Za-z_]\w*\s*=")
+
+
+def _split_item(item: str) -> list[str]:
+    """Split at commas outside brackets and not before ``KEY=`` (those are an env id's)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(item):
+        depth += (ch in "([{") - (ch in ")]}")
+        if ch == "," and depth == 0 and not _KEY_AHEAD.match(item, i + 1):
+            parts.append(item[start:i])
+            start = i + 1
+    return [*parts, item[start:]]
+
+
 def _split_list(values: tuple[str, ...] | None) -> list[str] | None:
-    """``--seeds 1,2 3`` -> ["1", "2", "3"]: values may be given comma- or space-separated."""
+    """``--seeds 1,2 3`` -> ["1", "2", "3"]: values may be given comma- or space-separated; the
+    commas of an env id's keyword arguments stay in it (``Ant-v5@a=1,b=(0,1)``)."""
     if values is None:
         return None
-    return [v.strip() for item in values for v in item.split(",") if v.strip()]
+    return [v.strip() for item in values for v in _split_item(item) if v.strip()]
 
 
 def _int_list(values: tuple[str, ...] | None, flag: str) -> tuple[int, ...] | None:
@@ -595,7 +611,7 @@ class SweepOptions:
     """
 
     envs: tuple[str, ...]
-    """Env ids, e.g. --envs HalfCheetah-v5 Hopper-v5."""
+    """Env ids, e.g. --envs HalfCheetah-v5 Hopper-v5 (Gymnasium keyword arguments: Ant-v5@K=V)."""
     policies: tuple[str, ...] = ("scn-16", "mlp-64")
     """Policy specs."""
     algos: tuple[str, ...] = ("ppo",)

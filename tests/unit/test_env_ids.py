@@ -104,3 +104,11 @@ def test_a_driving_variant_is_the_same_scenario_with_other_parameters():
     assert make_env(variant).observation_space.shape == (24,)
     with pytest.raises(ScnError, match="unknown merge parameter"):
         make_jax_env("scn/Merge-v1@no_such=1")
+
+
+def test_comma_lists_keep_an_env_ids_arguments_together():
+    from scn.cli import _split_list
+
+    assert _split_list(("Hopper-v5,Ant-v5@a=1, b=(0,1),Swimmer-v5", "mujoco")) == [
+        "Hopper-v5", "Ant-v5@a=1, b=(0,1)", "Swimmer-v5", "mujoco"]
+    assert _split_list(("1,2", "3")) == ["1", "2", "3"]
