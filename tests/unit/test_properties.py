@@ -20,6 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from scn.envs.ids import split_env_id
 from scn.errors import ScnError
 from scn.policies import PolicySpec, parse_spec
 from scn.policies.specs import ALGOS, MAX_SIZE, default_depth, normalize_spec
@@ -145,7 +146,16 @@ ES_RANGES = {
     "obs_norm_prob": _unit,
     "evaluator": lambda v: v in ("serial", "process", "ray"),
 }
+def _env_id_ok(env_id: str) -> bool:
+    try:
+        split_env_id(env_id)
+    except ScnError:
+        return False
+    return True
+
+
 RUN_RANGES = {
+    "env_id": _env_id_ok,
     "total_timesteps": lambda v: v >= 1,
     "seed": lambda v: v >= 0,
     "checkpoint_every": lambda v: v >= 1,

@@ -51,7 +51,10 @@ class RunSpec:
         if "@" in self.env_id:  # keyword arguments: one spelling, one run directory
             from scn.envs.ids import canonical_env_id
 
-            object.__setattr__(self, "env_id", canonical_env_id(self.env_id))
+            try:
+                object.__setattr__(self, "env_id", canonical_env_id(self.env_id))
+            except ScnError as e:
+                raise ScnError(f"env_id: {e}") from None
         if self.total_timesteps < 1:
             raise ScnError(f"total_timesteps must be positive, got {self.total_timesteps}")
         if self.seed < 0:
