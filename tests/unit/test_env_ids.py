@@ -82,10 +82,12 @@ def test_the_env_gets_the_arguments_and_its_family_the_plain_id():
     assert is_atari_id("PongNoFrameskip-v4@repeat_action_probability=0.25")
 
 
-def test_an_argument_the_env_does_not_take_is_one_clear_error():
-    with pytest.raises(ScnError, match=r"Hopper-v5 does not take the keyword arguments of "
-                                       r"'Hopper-v5@no_such=1'"):
+def test_an_argument_the_env_does_not_take_or_fails_on_is_one_clear_error():
+    with pytest.raises(ScnError, match=r"Hopper-v5 cannot be made with the keyword arguments of "
+                                       r"'Hopper-v5@no_such=1' \(TypeError: .*no_such"):
         make_env("Hopper-v5@no_such=1")
+    with pytest.raises(ScnError, match=r"'Hopper-v5@frame_skip=0' \(ZeroDivisionError"):
+        make_env("Hopper-v5@frame_skip=0")  # a value the env fails on
     with pytest.raises(ScnError, match="unknown env id 'Hoper-v5'"):
         make_env("Hoper-v5@a=1")
 

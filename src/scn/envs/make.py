@@ -157,14 +157,15 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
     base, own = split_env_id(env_id)
     try:
         env = gym.make(base, **own, **kwargs)
-    except TypeError as e:
-        if not own:
-            raise
-        raise ScnError(f"{base} does not take the keyword arguments of {env_id!r} ({e})") from e
     except gym.error.DependencyNotInstalled as e:
         extra = family.extra if family is not None and family.extra else "dev"
         raise ScnError(f"{env_id} needs an optional dependency that is not installed ({e}): "
                        f"pip install 'scn[{extra}]'") from e
+    except Exception as e:  # the plain id is known: the arguments are what failed
+        if not own or isinstance(e, ScnError):
+            raise
+        raise ScnError(f"{base} cannot be made with the keyword arguments of {env_id!r} "
+                       f"({type(e).__name__}: {e})") from e
     if family is not None and family.wrap is not None:
         env = family.wrap(env)
     return env
