@@ -54,13 +54,16 @@ class RunningMeanStd(NamedTuple):
             self.count * other.count / total)
         return RunningMeanStd(mean, m2 / total, total)
 
-    def normalize(self, x, clip: float = 10.0, epsilon: float = EPSILON):
-        """``clip((x - mean) / sqrt(var + eps), -clip, clip)``.
+    def normalize(self, x, clip: float = 10.0, epsilon: float = EPSILON, min_var: float = 0.0):
+        """``clip((x - mean) / sqrt(var + eps), -clip, clip)``; with ``min_var > 0`` the std is
+        ``floored_stddev``'s ``sqrt(max(var, min_var))`` instead.
 
         The square root is written ``** 0.5``: numpy computes it as ``sqrt``, but XLA compiles
         it to a power, which rounds differently from ``stddev``'s ``sqrt``; recorded runs of the
         JAX collector depend on the last bit, so the two forms stay as they were.
         """
+        if min_var > 0.0:
+            return standardize(x, self.mean, floored_stddev(self.var, min_var), clip)
         return standardize(x, self.mean, (self.var + epsilon) ** 0.5, clip)
 
     def to_dict(self) -> dict:
@@ -107,11 +110,12 @@ def _clip(z, clip: float):
     return _namespace(z).clip(z, -clip, clip)
 
 
-def observe(obs_rms: RunningMeanStd, obs, clip: float):
+def observe(obs_rms: RunningMeanStd, obs, clip: float, min_var: float = 0.0):
     """VecNormalize's observation step: add the batch ``obs [N, *shape]`` to the statistics,
-    then normalise it with the updated ones. Returns ``(obs_rms, normalised obs)``."""
+    then normalise it with the updated ones (``min_var > 0``: with the floored std). Returns
+    ``(obs_rms, normalised obs)``."""
     obs_rms = obs_rms.update(obs)
-    return obs_rms, obs_rms.normalize(obs, clip)
+    return obs_rms, obs_rms.normalize(obs, clip, min_var=min_var)
 
 
 def scale_reward(ret_rms: RunningMeanStd, ret, reward, done, gamma: float, clip: float,

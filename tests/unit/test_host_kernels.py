@@ -90,6 +90,38 @@ def test_categorical_sampling_is_inverse_cdf_of_softmax():
     np.testing.assert_allclose(freqs, np.diff(probs, prepend=0.0), atol=0.03)
 
 
+def test_host_step_floors_the_obs_variance_when_asked():
+    """obs_min_var > 0: the std is sqrt(max(var, obs_min_var)), as running_stats computes it;
+    a feature that is 0 but for rare spikes no longer reaches the clip."""
+    min_var, clip_obs, steps, n = 1e-2, 10.0, 200, 2
+    policy, params = policy_and_params("scn-16")
+    packed = PackedPolicy(policy, params)
+    rng = np.random.default_rng(5)
+    r = Rollout.allocate(policy, rng.standard_normal((steps, n, ACT)).astype(np.float32))
+    obs_stats = HostMeanStd(RunningMeanStd.zeros((OBS,)))
+    ret_stats, ret = HostMeanStd(RunningMeanStd(0.0, 1.0, 1e-4)), np.zeros(n)
+    settings = host_settings(0.99, clip_obs, 10.0, True, True, min_var)
+    ref = RunningMeanStd.zeros((OBS,))
+    low, high = np.full(ACT, -np.inf, np.float32), np.full(ACT, np.inf, np.float32)
+    plain_peak = 0.0
+    for t in range(steps):
+        raw = rng.normal(0.0, 1.0, (n, OBS))
+        raw[:, 0] = (rng.random(n) < 0.01) * 0.5  # a contact force: mostly 0, rare spikes
+        host_step(t, raw, np.zeros(n), np.zeros(n, bool), *r, obs_stats.buf, ret_stats.buf,
+                  ret, packed.flat, packed.layout, low, high, settings)
+        ref, via_observe = observe(ref, raw, clip_obs, min_var)
+        expected = np.clip((raw - ref.mean) / np.sqrt(np.maximum(ref.var, min_var)),
+                           -clip_obs, clip_obs)
+        np.testing.assert_allclose(via_observe, expected, rtol=1e-12)
+        np.testing.assert_allclose(r.obs[t + 1], expected, rtol=1e-6, atol=1e-6)
+        plain_peak = max(plain_peak, float(np.abs(ref.normalize(raw, clip_obs)[:, 0]).max()))
+    assert plain_peak == clip_obs  # VecNormalize's std sends a spike to the clip ...
+    assert np.abs(r.obs[1:, :, 0]).max() <= 0.5 / 0.1 + 1e-6  # ... the floored one to <= 5
+    np.testing.assert_allclose(obs_stats.normalize(raw, clip_obs, min_var),
+                               ref.normalize(raw, clip_obs, min_var=min_var), rtol=1e-6,
+                               atol=1e-6)  # the resume path's normalise
+
+
 @pytest.mark.parametrize("num_envs", [1, 3])
 @pytest.mark.parametrize("normalise", [True, False])
 def test_host_step_is_vecnormalize_plus_next_action(num_envs, normalise):

@@ -96,6 +96,25 @@ def test_ppo_jax_backend_resumes_exactly(tmp_path):
     assert (tmp_path / "cut/policy.scn").read_bytes() == (tmp_path / "full/policy.scn").read_bytes()
 
 
+@pytest.mark.parametrize("backend", ["jax", "gymnasium"])
+def test_ppo_obs_variance_floor_reaches_the_rollout_and_the_policy_file(tmp_path, backend):
+    """obs_min_var: two of the point mass's three features have variances below 0.2, so a floor
+    of 1 changes their normalised values, hence the actions and episodes; the policy file keeps
+    it for evaluation."""
+    from scn.policies.params import load_policy
+
+    run = RunSpec(ENV, "scn-16", 1, 2 * CFG.batch_size, backend)
+    train(run, CFG, str(tmp_path / "plain"))
+    train(run, replace(CFG, obs_min_var=1.0), str(tmp_path / "floor"))
+    episodes = [(tmp_path / d / "episodes.csv").read_text() for d in ("plain", "floor")]
+    assert episodes[0] != episodes[1]
+    assert load_policy(tmp_path / "plain/policy.scn").obs_min_var is None
+    policy = load_policy(tmp_path / "floor/policy.scn")
+    assert policy.obs_min_var == 1.0 and (np.asarray(policy.obs_norm.var) < 0.2).sum() == 2
+    with pytest.raises(ScnError, match=r"PPOConfig\.obs_min_var"):
+        PPOConfig(obs_min_var=-1.0)
+
+
 def test_ppo_jax_backend_learns_point_mass(tmp_path):
     s = train(RunSpec(ENV, "scn-16", 1, 100_000, "jax"),
               PPOConfig(num_envs=16, num_steps=128, num_minibatches=4, update_epochs=4),

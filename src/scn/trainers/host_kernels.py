@@ -198,10 +198,11 @@ class HostMeanStd:
         """Add a batch ``x: [N, *shape]``."""
         _update(np.ascontiguousarray(x, np.float64).reshape(x.shape[0], self._size), self.buf)
 
-    def normalize(self, x: np.ndarray, clip: float) -> np.ndarray:
-        """``clip((x - mean) / sqrt(var + eps))`` of ``x [N, *shape]`` as float32."""
+    def normalize(self, x: np.ndarray, clip: float, min_var: float = 0.0) -> np.ndarray:
+        """``clip((x - mean) / sqrt(var + eps))`` of ``x [N, *shape]`` as float32 (``min_var >
+        0``: ``sqrt(max(var, min_var))`` as the std)."""
         out = np.empty(x.shape, np.float32)
-        _normalize(x.reshape(x.shape[0], self._size), self.buf, clip, EPSILON,
+        _normalize(x.reshape(x.shape[0], self._size), self.buf, clip, EPSILON, min_var,
                    out.reshape(x.shape[0], self._size))
         return out
 
@@ -238,11 +239,12 @@ def _update(x, buf):
 
 
 @numba.njit(cache=True)
-def _normalize(x, buf, clip, epsilon, out):
+def _normalize(x, buf, clip, epsilon, min_var, out):
     size = x.shape[1]
     count = buf[2 * size]
     for i in range(size):
-        std = math.sqrt(buf[size + i] / count + epsilon)
+        var = buf[size + i] / count
+        std = math.sqrt(max(var, min_var)) if min_var > 0.0 else math.sqrt(var + epsilon)
         for k in range(x.shape[0]):
             out[k, i] = min(max((x[k, i] - buf[i]) / std, -clip), clip)
 
@@ -279,13 +281,15 @@ class Rollout(NamedTuple):
 
 
 # host_observe's settings vector
-GAMMA, CLIP_OBS, CLIP_REWARD, NORM_OBS, NORM_REWARD = range(5)
+GAMMA, CLIP_OBS, CLIP_REWARD, NORM_OBS, NORM_REWARD, OBS_MIN_VAR = range(6)
 
 
 def host_settings(gamma: float, clip_obs: float, clip_reward: float, norm_obs: bool,
-                  norm_reward: bool) -> np.ndarray:
-    """``host_observe``'s ``settings``: reward discount and clips, which normalisations run."""
-    return np.array([gamma, clip_obs, clip_reward, norm_obs, norm_reward], np.float64)
+                  norm_reward: bool, obs_min_var: float = 0.0) -> np.ndarray:
+    """``host_observe``'s ``settings``: reward discount and clips, which normalisations run, the
+    observation std's variance floor (0: VecNormalize's ``sqrt(var + 1e-8)``)."""
+    return np.array([gamma, clip_obs, clip_reward, norm_obs, norm_reward, obs_min_var],
+                    np.float64)
 
 
 @numba.njit(cache=True)
@@ -337,7 +341,7 @@ def host_observe(t, raw_obs, reward, done, obs, rewards, dones, obs_stats, ret_s
     x, row = raw_obs.reshape((n, -1)), obs[t + 1].reshape((n, -1))
     if settings[NORM_OBS]:
         _update(x, obs_stats)
-        _normalize(x, obs_stats, settings[CLIP_OBS], EPSILON, row)
+        _normalize(x, obs_stats, settings[CLIP_OBS], EPSILON, settings[OBS_MIN_VAR], row)
     else:
         row[:] = x
 

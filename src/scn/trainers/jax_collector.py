@@ -69,7 +69,7 @@ class JaxCollector:
         def observe_obs(obs_rms, obs):
             if not cfg.norm_obs:
                 return obs_rms, obs
-            obs_rms, obs_n = observe(obs_rms, obs, clip_obs)
+            obs_rms, obs_n = observe(obs_rms, obs, clip_obs, cfg.obs_min_var)
             return obs_rms, obs_n.astype(jnp.float32)
 
         def step(pi_params, c: Carry, _):

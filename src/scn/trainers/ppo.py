@@ -96,6 +96,11 @@ class PPOConfig:
     """Scale rewards by the running std of the discounted return."""
     clip_obs: float = 10.0
     """Clip normalised observations to +-clip_obs."""
+    obs_min_var: float = 0.0
+    """Floor of the variance in the observation std, ``sqrt(max(var, obs_min_var))`` (ES's
+    normaliser; es-starter's 1e-2); 0: VecNormalize's ``sqrt(var + 1e-8)``, Baselines'. A floor
+    keeps entries that are near zero but for rare spikes (Ant-v5's contact forces) from
+    entering the network at up to ``clip_obs`` standard deviations."""
     clip_reward: float = 10.0
     """Clip scaled rewards to +-clip_reward."""
     bootstrap_truncation: bool = False
@@ -120,7 +125,8 @@ class PPOConfig:
                                          "update_epochs"),
                      positive=("learning_rate", "clip_coef", "max_grad_norm", "adam_eps",
                                "clip_obs", "clip_reward"),
-                     non_negative=("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain"),
+                     non_negative=("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain",
+                                   "obs_min_var"),
                      unit=("gamma", "gae_lambda"))
         if self.batch_size % self.num_minibatches:
             raise ScnError(f"PPOConfig.num_minibatches ({self.num_minibatches}) must divide "
@@ -287,7 +293,7 @@ class HostAgent:
         # frames stay uint8 (a quarter of float32's bytes) where they are not normalised
         self.obs_dtype = np.uint8 if policy.spec.cnn and not cfg.norm_obs else np.float32
         self._settings = host_settings(cfg.gamma, cfg.clip_obs, cfg.clip_reward, cfg.norm_obs,
-                                       cfg.norm_reward)
+                                       cfg.norm_reward, cfg.obs_min_var)
 
     @property
     def obs_rms(self) -> RunningMeanStd:
@@ -315,7 +321,7 @@ class HostAgent:
         """``observe`` without adding ``obs`` to the statistics (a resumed run's first obs)."""
         if not self.cfg.norm_obs:
             return obs.astype(self.obs_dtype)
-        return self._obs_stats.normalize(obs, self.cfg.clip_obs)
+        return self._obs_stats.normalize(obs, self.cfg.clip_obs, self.cfg.obs_min_var)
 
     def draw_noise(self, num_steps: int, num_envs: int) -> np.ndarray:
         """The sampling noise of a whole rollout in one call (one call per step costs more):
@@ -532,7 +538,7 @@ class PPOLearner:
     def save_policy(self, path: Path, metadata: dict[str, Any]) -> None:
         save_policy(path, self.policy, self.state.params["policy"],
                     self.collector.obs_rms if self.cfg.norm_obs else None, self.cfg.clip_obs,
-                    metadata=metadata)
+                    metadata=metadata, obs_min_var=self.cfg.obs_min_var or None)
 
     def summary_extra(self, iteration: int) -> dict[str, Any]:
         return {}
@@ -641,7 +647,7 @@ class PPOSeeds:
 
         save_policy(path, self.policy, _take(self.state, index).params["policy"],
                     host_obs_rms(_take(self.carry, index)) if self.cfg.norm_obs else None,
-                    self.cfg.clip_obs, metadata=metadata)
+                    self.cfg.clip_obs, metadata=metadata, obs_min_var=self.cfg.obs_min_var or None)
 
     def summary_extra(self, index: int, iteration: int) -> dict[str, Any]:
         return {}
