@@ -135,7 +135,8 @@ PPO_RANGES = {
     **dict.fromkeys(("num_envs", "num_steps", "num_minibatches", "update_epochs"), _at_least_one),
     **dict.fromkeys(("learning_rate", "clip_coef", "max_grad_norm", "adam_eps", "clip_obs",
                      "clip_reward"), _positive),
-    **dict.fromkeys(("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain"), _non_negative),
+    **dict.fromkeys(("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain",
+                      "obs_min_var"), _non_negative),
     **dict.fromkeys(("gamma", "gae_lambda"), _unit),
 }
 ES_RANGES = {
