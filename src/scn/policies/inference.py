@@ -17,7 +17,7 @@ from scn.errors import ScnError
 from scn.policies.layout import CPG, Affine, read_layers
 from scn.policies.modules import View
 from scn.policies.policy import Params, Policy
-from scn.running_stats import RunningMeanStd, floored_stddev, standardize
+from scn.running_stats import RunningMeanStd
 
 Forward = Callable[[np.ndarray, np.ndarray | None, View], np.ndarray]
 Stream = Callable[[np.ndarray, np.ndarray | None], np.ndarray]  # (obs, t) -> output
@@ -130,11 +130,8 @@ class InferencePolicy:
         single = obs.ndim == len(self.policy.obs_shape)
         if single:
             obs = obs[None]
-        if self.obs_norm is not None and self.obs_min_var is not None:
-            obs = standardize(obs, self.obs_norm.mean,
-                              floored_stddev(self.obs_norm.var, self.obs_min_var), self.obs_clip)
-        elif self.obs_norm is not None:
-            obs = self.obs_norm.normalize(obs, self.obs_clip)
+        if self.obs_norm is not None:
+            obs = self.obs_norm.normalize(obs, self.obs_clip, min_var=self.obs_min_var or 0.0)
         if not self.policy.spec.cnn:
             obs = obs.astype(np.float32, copy=False)
         if self.prev_obs:
