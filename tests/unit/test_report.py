@@ -570,22 +570,55 @@ def test_atari_report_section(tmp_path):
     assert not (tmp_path / "other").exists()
 
 
-def test_best_of_family_ranges_over_sizes_not_an_ablation_mlp():
-    """ES's ablation MLP mlp1-16 (one hidden layer) beats MLP-64 here, but Table 1's best MLP is
-    a size of the sweep: mlp-64, in section 2 and in section 7's best-of-family alike."""
+def _vs_rows(root):
+    """Section 2's rows and section 7's best sizes of the runs under ``root``."""
+    from scn.experiments.report import training_rows
     from scn.experiments.report.aggregates import _best_labels
-    from scn.experiments.report.labels import sweep_size
     from scn.experiments.report.tables import scn_vs_mlp_rows
 
-    rows = [_training(env, p, final, final) for env in ("EnvA-v0", "EnvB-v0")
-            for p, final in (("scn-16", 100.0), ("mlp-64", 80.0), ("mlp1-16", 200.0),
-                             ("mlp-32x32", 300.0))]
-    best = next(r for r in scn_vs_mlp_rows(rows) if r.env_id == "EnvA-v0")
-    assert (best.scn_policy, best.mlp_policy) == ("scn-16", "mlp-64")
-    assert _best_labels(rows, "ppo", ["EnvA-v0", "EnvB-v0"])["best mlp-*"] == {
-        "EnvA-v0": "mlp-64", "EnvB-v0": "mlp-64"}
+    inv = load_inventory(root)
+    vs = scn_vs_mlp_rows(training_rows(inv, {}), inv.runs)
+    return vs, _best_labels(vs, "ppo", sorted({r.env_id for r in inv.runs}))
+
+
+def test_best_of_family_ranges_over_sizes_not_an_ablation_mlp(tmp_path):
+    """ES's ablation MLP mlp1-16 (one hidden layer) beats MLP-64 here, but Table 1's best MLP is
+    a size of the sweep: mlp-64, in section 2 and in section 7's best-of-family alike."""
+    from scn.experiments.report.labels import sweep_size
+
+    for env in ("EnvA-v0", "EnvB-v0"):
+        for policy, final in (("scn-16", 100.0), ("mlp-64", 80.0), ("mlp1-16", 200.0),
+                              ("mlp-32x32", 300.0)):
+            write_run(tmp_path, env, policy, 1, [final] * 20)
+    vs, best = _vs_rows(tmp_path)
+    a = next(r for r in vs if r.env_id == "EnvA-v0")
+    assert (a.comparison, a.scn_policy, a.mlp_policy) == ("best, scn-16 vs mlp-64", "scn-16",
+                                                          "mlp-64")
+    assert best["best mlp-*"] == {"EnvA-v0": "mlp-64", "EnvB-v0": "mlp-64"}
     assert [sweep_size(p) for p in ("scn-8", "cnn-mlp-512", "mlp1-16", "scn-32x32", "linear")
             ] == [True, True, False, False, False]
+
+
+def test_best_sizes_are_chosen_and_compared_on_the_seeds_every_size_ran(tmp_path):
+    """A size sweep on seeds 1-2 beside SCN-16 and MLP-64 on seeds 1-4: MLP-64's seeds 3-4 (far
+    ahead) would make it the best MLP on its own seeds, but over seeds 1-2 MLP-32 is; the best
+    pair is compared on seeds 1-2, the same-size pair on all four."""
+    for env in ("EnvA-v0", "EnvB-v0"):
+        for seed, (scn16, mlp64) in enumerate(((100, 50), (100, 50), (100, 900), (100, 900)), 1):
+            write_run(tmp_path, env, "scn-16", seed, [scn16] * 20)
+            write_run(tmp_path, env, "mlp-64", seed, [mlp64] * 20)
+        for seed in (1, 2):
+            write_run(tmp_path, env, "scn-32", seed, [90.0] * 20)
+            write_run(tmp_path, env, "mlp-32", seed, [60.0 * seed] * 20)
+    vs, best = _vs_rows(tmp_path)
+    a = {r.comparison: r for r in vs if r.env_id == "EnvA-v0"}
+    assert (a["best"].scn_policy, a["best"].mlp_policy, a["best"].seed_ids) == (
+        "scn-16", "mlp-32", "1 2")
+    assert (a["best"].final_scn, a["best"].final_mlp) == (100.0, 90.0)  # mlp-32: (60 + 120) / 2
+    same = a["scn-16 vs mlp-64"]
+    assert (same.seeds, same.final_mlp) == (4, 475.0)
+    assert best == {"best scn-*": {"EnvA-v0": "scn-16", "EnvB-v0": "scn-16"},
+                    "best mlp-*": {"EnvA-v0": "mlp-32", "EnvB-v0": "mlp-32"}}
 
 
 def test_aggregate_bounds_are_the_pairs_so_an_ablation_cannot_rescale_them(tmp_path):

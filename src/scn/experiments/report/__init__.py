@@ -161,7 +161,8 @@ _SECTIONS: tuple[_Builder, ...] = (
     _single("training", lambda d: d.training, markdown.section_training),
     _settings,
     _reference,
-    _single("scn_vs_mlp", lambda d: scn_vs_mlp_rows(d.training), markdown.section_scn_vs_mlp),
+    _single("scn_vs_mlp", lambda d: scn_vs_mlp_rows(d.training, d.inv.runs),
+            markdown.section_scn_vs_mlp),
     _curves,
     _single("robustness", lambda d: robustness_rows(d.inv), markdown.section_robustness,
             figures.plot_robustness),
@@ -212,7 +213,7 @@ def reference_rows(reference: Path | None, keys: set) -> list[TrainingRow]:
     if reference is None or not Path(reference).is_dir():
         return []
     ref = load_inventory(Path(reference))
-    return [r for r in training_rows(ref, {}) if (r.env_id, r.algo, r.policy) in keys
+    return [r for r in training_rows(ref, {}) if r.key in keys
             and r.seeds > 0]
 
 

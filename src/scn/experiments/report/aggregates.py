@@ -17,9 +17,10 @@ from collections.abc import Callable
 import numpy as np
 
 from scn.experiments import metrics
-from scn.experiments.report.labels import family, policy_order, prefix, sweep_size
+from scn.experiments.report.labels import family, policy_order, prefix
 from scn.experiments.report.load import Inventory, Run
-from scn.experiments.report.rows import AggregateRow, TrainingRow
+from scn.experiments.report.rows import AggregateRow, ScnVsMlpRow, TrainingRow
+from scn.experiments.report.tables import scn_vs_mlp_rows
 
 Scores = tuple[np.ndarray, int, int]  # normalised [k, envs], k, runs available
 PAIR = ("scn-16", "mlp-64")  # the paper's headline comparison, Table 1's default sizes
@@ -55,19 +56,15 @@ def _scorer(runs: list[Run], envs: list[str], bounded_by: dict[str, set[str]]
     return scores
 
 
-def _best_labels(training: list[TrainingRow], algo: str, envs: list[str]
-                 ) -> dict[str, dict[str, str]]:
-    """``best scn-*`` / ``best mlp-*``: per env the (vector) size of Table 1's sweep with the best
-    mean final (not an ablation's depth-1 MLP)."""
-    best = {}
-    for fam in ("scn", "mlp"):
-        rows = [t for t in training if t.algo == algo and t.seeds > 0
-                and family(t.policy) == fam and prefix(t.policy) == ""
-                and sweep_size(t.policy)]
-        if all(any(t.env_id == e for t in rows) for e in envs):
-            best[f"best {fam}-*"] = {e: max((t for t in rows if t.env_id == e),
-                                            key=lambda t: t.final_mean).policy for e in envs}
-    return best
+def _best_labels(vs: list[ScnVsMlpRow], algo: str, envs: list[str]) -> dict[str, dict[str, str]]:
+    """``best scn-*`` / ``best mlp-*``: per env the sizes of Table 1's sweep that section 2
+    compares as the best (``tables.scn_vs_mlp_rows``), where it has them for every env."""
+    best = {r.env_id: r for r in vs if r.algo == algo and r.comparison.startswith("best")
+            and prefix(r.scn_policy) == ""}
+    if not all(e in best for e in envs):
+        return {}
+    return {"best scn-*": {e: best[e].scn_policy for e in envs},
+            "best mlp-*": {e: best[e].mlp_policy for e in envs}}
 
 
 def _compared(labels: list[str], subjects: dict) -> list[tuple[str, str]]:
@@ -79,7 +76,7 @@ def _compared(labels: list[str], subjects: dict) -> list[tuple[str, str]]:
     return pairs
 
 
-def _algo_rows(algo: str, runs: list[Run], training: list[TrainingRow], reps: int, seed: int
+def _algo_rows(algo: str, runs: list[Run], vs: list[ScnVsMlpRow], reps: int, seed: int
                ) -> list[AggregateRow]:
     """One algo's IQM per label and best-of-family, then its P(improvement) pairs; none when
     fewer than two envs ran both families (an across-env aggregate of one env says nothing)."""
@@ -89,7 +86,7 @@ def _algo_rows(algo: str, runs: list[Run], training: list[TrainingRow], reps: in
         return []
     labels = [p for p in sorted({r.policy for r in runs}, key=policy_order)
               if all(any(r.policy == p and r.env_id == e for r in runs) for e in envs)]
-    subjects = {p: dict.fromkeys(envs, p) for p in labels} | _best_labels(training, algo, envs)
+    subjects = {p: dict.fromkeys(envs, p) for p in labels} | _best_labels(vs, algo, envs)
     bounded_by, normalisation = _bounds_policies(runs, envs, list(subjects.values()))
     scores = _scorer(runs, envs, bounded_by)
     mats = {name: scores(label_of) for name, label_of in subjects.items()}
@@ -113,7 +110,8 @@ def aggregate_rows(inv: Inventory, training: list[TrainingRow], reps: int, seed:
                    ) -> list[AggregateRow]:
     """Section 7, per algo over the envs that have both a finished scn-* and mlp-*."""
     finished = inv.finished()
+    vs = scn_vs_mlp_rows(training, finished)
     return [row for algo in sorted({r.algo for r in finished})
             for row in _algo_rows(algo, [r for r in finished
                                          if r.algo == algo and math.isfinite(r.final)],
-                                  training, reps, seed)]
+                                  vs, reps, seed)]

@@ -150,7 +150,7 @@ def _vs_cells(r: ScnVsMlpRow) -> tuple:
     a_s, a_m = _bold_pair(r.average_scn, r.average_mlp)
     mark = "" if r.complete else " *"
     return (task_name(r.env_id), r.env_id, r.algo, r.comparison,
-            f"{r.scn_policy} vs {r.mlp_policy}{mark}", fs, fm,
+            f"{r.scn_policy} vs {r.mlp_policy}{mark}", r.seed_ids, fs, fm,
             _num(r.final_improvement_percent), a_s, a_m, _num(r.average_improvement_percent))
 
 
@@ -174,10 +174,12 @@ def _improvement_summary(rows: list[ScnVsMlpRow]) -> list[str]:
 def section_scn_vs_mlp(rows: list[ScnVsMlpRow]) -> str:
     text = ("## 2. SCN vs MLP\n\nPer env and algo, the best scn-* and the best mlp-* (by mean "
             "final reward over the sizes scn-W / mlp-W run, not an ablation's mlp1-16) and, "
-            "where both were run, the paper's same-size pair. % improvement = 100 (SCN - MLP) "
-            "/ |MLP|. Table: `scn_vs_mlp.csv`.\n\n")
-    text += _md_table(["task", "env", "algo", "comparison", "SCN vs MLP", "final SCN", "final MLP",
-                       "final %", "average SCN", "average MLP", "average %"],
+            "where both were run, the paper's same-size pair. Both sides are averaged over "
+            "*seeds*, the seeds both ran; the best sizes are chosen over the seeds every size "
+            "ran (a size sweep on seeds 1-3 beside an MLP-64 on seeds 1-5 compares on 1-3). "
+            "% improvement = 100 (SCN - MLP) / |MLP|. Table: `scn_vs_mlp.csv`.\n\n")
+    text += _md_table(["task", "env", "algo", "comparison", "SCN vs MLP", "seeds", "final SCN",
+                       "final MLP", "final %", "average SCN", "average MLP", "average %"],
                       [_vs_cells(r) for r in rows])
     return text + "\n\n" + "\n".join(_improvement_summary(rows))
 

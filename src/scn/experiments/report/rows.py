@@ -39,6 +39,10 @@ class TrainingRow:
     size_vs_mlp64_percent: float | None
 
     @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.env_id, self.algo, self.policy)
+
+    @property
     def complete(self) -> bool:
         """Whether it averages as many seeds as the manifest expects."""
         return self.expected is None or self.seeds >= self.expected
@@ -66,9 +70,9 @@ class ScnVsMlpRow:
     algo: str
     comparison: str  # "best", "scn-16 vs mlp-64" or both
     scn_policy: str
-    scn_seeds: int
     mlp_policy: str
-    mlp_seeds: int
+    seeds: int  # the seeds both sides ran, each side's mean over them
+    seed_ids: str  # those seeds, space-separated
     final_scn: float
     final_mlp: float
     final_improvement_percent: float

@@ -76,47 +76,73 @@ def training_rows(inv: Inventory, params: dict[Key, int | None]) -> list[Trainin
 
 
 # -- section 2: SCN vs MLP --------------------------------------------------------------------
-def _pairs(rows: list[TrainingRow], trunk: str, same_size: tuple[str, str]
-           ) -> list[tuple[str, TrainingRow, TrainingRow]]:
-    """``(comparison, scn, mlp)``: the best size of each family, and the same-size pair if run."""
-    fam = {f: [r for r in rows if prefix(r.policy) == trunk and family(r.policy) == f
+def _seeds(runs: list[Run]) -> set[int]:
+    return {r.seed for r in runs}
+
+
+def _mean_on(runs: list[Run], seeds: set[int], value: str) -> float:
+    """The mean ``final`` or ``average`` of the runs of ``seeds``."""
+    return metrics.mean_std([getattr(r, value) for r in runs if r.seed in seeds]).mean
+
+
+def _pairs(rows: list[TrainingRow], runs: dict[str, list[Run]], trunk: str,
+           same_size: tuple[str, str]) -> list[tuple[str, str, str, set[int]]]:
+    """``(comparison, scn, mlp, seeds)``: the best size of each family and, if run, the
+    same-size pair, each compared over the seeds both sides share. The best sizes are chosen
+    over the seeds every size of the sweep has (sizes run on seeds 1-3 against an MLP-64 run on
+    1-5 compare on 1-3); where the sizes share no seed, each on its own seeds."""
+    fam = {f: [r.policy for r in rows if prefix(r.policy) == trunk and family(r.policy) == f
                and sweep_size(r.policy)]
            for f in ("scn", "mlp")}
     if not fam["scn"] or not fam["mlp"]:
         return []
-    best = tuple(max(fam[f], key=lambda r: r.final_mean) for f in ("scn", "mlp"))
-    pairs = [("best", *best)]
-    named = {r.policy: r for r in rows}
-    if all(label in named for label in same_size):
-        same = " vs ".join(same_size)
-        if (best[0].policy, best[1].policy) == same_size:
-            pairs[0] = (f"best, {same}", *best)
+    every = set.intersection(*(_seeds(runs[p]) for p in fam["scn"] + fam["mlp"]))
+    best = [max(fam[f], key=lambda p: _mean_on(runs[p], every or _seeds(runs[p]), "final"))
+            for f in ("scn", "mlp")]
+    pairs = [("best", *best, _seeds(runs[best[0]]) & _seeds(runs[best[1]]))]
+    if all(label in runs for label in same_size):
+        same = (" vs ".join(same_size), *same_size,
+                _seeds(runs[same_size[0]]) & _seeds(runs[same_size[1]]))
+        if same[1:] == pairs[0][1:]:
+            pairs[0] = (f"best, {same[0]}", *same[1:])
         else:
-            pairs.append((same, named[same_size[0]], named[same_size[1]]))
-    return pairs
+            pairs.append(same)
+    return [pair for pair in pairs if pair[3]]
 
 
-def _vs_row(comparison: str, s: TrainingRow, m: TrainingRow) -> ScnVsMlpRow:
+def _vs_row(env_id: str, algo: str, comparison: str, scn: str, mlp: str, seeds: set[int],
+            runs: dict[str, list[Run]], complete: bool) -> ScnVsMlpRow:
+    fs, fm, a_s, a_m = (_mean_on(runs[p], seeds, value) for value in ("final", "average")
+                        for p in (scn, mlp))
     return ScnVsMlpRow(
-        s.env_id, s.algo, comparison, scn_policy=s.policy, scn_seeds=s.seeds,
-        mlp_policy=m.policy, mlp_seeds=m.seeds, final_scn=s.final_mean, final_mlp=m.final_mean,
-        final_improvement_percent=metrics.improvement_percent(s.final_mean, m.final_mean),
-        average_scn=s.average_mean, average_mlp=m.average_mean,
-        average_improvement_percent=metrics.improvement_percent(s.average_mean, m.average_mean),
-        complete=s.complete and m.complete)
+        env_id, algo, comparison, scn_policy=scn, mlp_policy=mlp, seeds=len(seeds),
+        seed_ids=" ".join(map(str, sorted(seeds))), final_scn=fs, final_mlp=fm,
+        final_improvement_percent=metrics.improvement_percent(fs, fm),
+        average_scn=a_s, average_mlp=a_m,
+        average_improvement_percent=metrics.improvement_percent(a_s, a_m), complete=complete)
 
 
-def scn_vs_mlp_rows(training: list[TrainingRow]) -> list[ScnVsMlpRow]:
+def scn_vs_mlp_rows(training: list[TrainingRow], runs: Iterable[Run]) -> list[ScnVsMlpRow]:
     """Section 2 (Table 1 style): best scn-* vs best mlp-* per (env, algo) by mean final reward,
-    and the paper's same-size pair (scn-16 vs mlp-64, cnn-scn-8 vs cnn-mlp-512)."""
+    and the paper's same-size pair (scn-16 vs mlp-64, cnn-scn-8 vs cnn-mlp-512), from the
+    finished ``runs`` of the cells in ``training``; ``complete`` when no cell of the pair has
+    fewer finished seeds than its manifest expects."""
+    by_key: dict[Key, list[Run]] = defaultdict(list)
+    for r in runs:
+        if r.status == "finished" and math.isfinite(r.final):
+            by_key[r.key].append(r)
     groups: dict[tuple[str, str], list[TrainingRow]] = defaultdict(list)
     for row in training:
-        if row.seeds > 0 and math.isfinite(row.final_mean):
+        if by_key.get(row.key):
             groups[(row.env_id, row.algo)].append(row)
-    return [_vs_row(comparison, s, m)
-            for _, rows in sorted(groups.items())
-            for trunk, same_size in BASELINES.items()
-            for comparison, s, m in _pairs(rows, trunk, same_size)]
+    out = []
+    for (env_id, algo), rows in sorted(groups.items()):
+        cell = {r.policy: by_key[r.key] for r in rows}
+        complete = {r.policy: r.complete for r in rows}
+        out += [_vs_row(env_id, algo, comparison, s, m, seeds, cell, complete[s] and complete[m])
+                for trunk, same_size in BASELINES.items()
+                for comparison, s, m, seeds in _pairs(rows, cell, trunk, same_size)]
+    return out
 
 
 # -- section 3: learning curves ---------------------------------------------------------------
@@ -178,7 +204,7 @@ def ablation_rows(training: list[TrainingRow]) -> list[AblationRow]:
     mlp-W (an MLP with the label's width: the size of SCN's nonlinear module). Where some scn-W
     of an (env, algo) has both parts, an scn-W with one only (a size-sweep run beside the
     ablation's Linear) is left out."""
-    by = {(r.env_id, r.algo, r.policy): r for r in training if r.seeds > 0}
+    by = {r.key: r for r in training if r.seeds > 0}
     groups: dict[tuple[str, str], list[list]] = {}
     for (env_id, algo, policy), row in sorted(by.items()):
         if family(policy) != "scn":
