@@ -9,10 +9,12 @@ import sys
 from pathlib import Path
 
 import jax
+import numpy as np
 import pytest
 
 from scn.errors import ScnError
-from scn.experiments.report import ablation_rows, load_inventory, write_report
+from scn.experiments.report import ablation_rows, load_inventory, training_rows, write_report
+from scn.experiments.report.load import Inventory, Run
 from scn.experiments.report.markdown import section_structure
 from scn.experiments.report.rows import StructureRow, TrainingRow
 from scn.policies import ActionSpace, count_params, make_policy, save_policy
@@ -272,19 +274,35 @@ def test_ablation(report):
         "scn": 400.0, "linear": 120.0, "ablation-mlp": 60.0}
 
 
-def test_ablation_leaves_out_a_size_sweep_scn_beside_a_complete_one():
-    def training(policy, final):
-        return TrainingRow("EnvA-v0", "ppo", policy, 2, None, 0, 0, 0, "1 2", 100, 100, "100",
-                           final, 0.0, final, 0.0, None, None)
+def _finished(env, policy, seed, final, algo="ppo"):
+    """A finished run whose training episodes all returned ``final``."""
+    return Run(f"{env}/{algo}/{policy}/seed-{seed}", env, algo, policy, seed, 100, "finished",
+               100, np.arange(1, 11) * 10, np.full(10, final))
 
-    rows = [training(p, f) for p, f in (("scn-16", 400.0), ("scn-32", 500.0), ("linear", 120.0),
-                                        ("mlp-16", 60.0))]
-    assert {(r.group, r.role) for r in ablation_rows(rows)} == {
-        ("scn-16", "scn"), ("scn-16", "linear"), ("scn-16", "ablation-mlp")}
+
+def test_ablation_leaves_out_a_size_sweep_scn_beside_a_complete_one():
+    runs = [_finished("EnvA-v0", p, seed, f) for p, f in (
+        ("scn-16", 400.0), ("scn-32", 500.0), ("linear", 120.0), ("mlp-16", 60.0))
+        for seed in (1, 2)]
+
+    def groups(kept):
+        rows = training_rows(Inventory(runs=kept), {})
+        return {(r.group, r.role) for r in ablation_rows(rows, kept)}
+
+    assert groups(runs) == {("scn-16", "scn"), ("scn-16", "linear"), ("scn-16", "ablation-mlp")}
     # with no SCN complete, each SCN with a part stays (a Linear-only ablation)
-    partial = [r for r in rows if r.policy != "mlp-16"]
-    assert {(r.group, r.role) for r in ablation_rows(partial)} == {
+    assert groups([r for r in runs if r.policy != "mlp-16"]) == {
         ("scn-16", "scn"), ("scn-16", "linear"), ("scn-32", "scn"), ("scn-32", "linear")}
+
+
+def test_ablation_averages_a_group_over_the_seeds_all_its_members_ran():
+    """SCN-16 on seeds 1-5 (seeds 4-5 far ahead) beside Linear and MLP-16 on seeds 1-3: the
+    group compares seeds 1-3, SCN-16's mean over those."""
+    runs = ([_finished("EnvA-v0", "scn-16", s, 100.0 if s <= 3 else 900.0) for s in range(1, 6)]
+            + [_finished("EnvA-v0", p, s, 200.0) for p in ("linear", "mlp-16") for s in (1, 2, 3)])
+    rows = ablation_rows(training_rows(Inventory(runs=runs), {}), runs)
+    assert {r.role: (r.seeds, r.final_mean) for r in rows} == {
+        "scn": (3, 100.0), "linear": (3, 200.0), "ablation-mlp": (3, 200.0)}
 
 
 def test_learned_structure(report):
@@ -504,8 +522,6 @@ def test_scn_vs_mlp_section_names_tasks(report):
 
 # -- the Atari section (Table 3) ---------------------------------------------------------------
 def _training(env, policy, final, average, seeds=3):
-    from scn.experiments.report.rows import TrainingRow
-
     return TrainingRow(env, "ppo", policy, seeds, 3, 0, 0, 0, "0 1 2", 1, 1, "1", final, 0.0,
                        average, 0.0, None, None)
 
@@ -572,7 +588,6 @@ def test_atari_report_section(tmp_path):
 
 def _vs_rows(root):
     """Section 2's rows and section 7's best sizes of the runs under ``root``."""
-    from scn.experiments.report import training_rows
     from scn.experiments.report.aggregates import _best_labels
     from scn.experiments.report.tables import scn_vs_mlp_rows
 
@@ -625,7 +640,7 @@ def test_aggregate_bounds_are_the_pairs_so_an_ablation_cannot_rescale_them(tmp_p
     """Section 7 normalises by SCN-16 and MLP-64's runs where both ran on every env: adding a
     Linear policy on both envs (far below and far above them) leaves their IQMs as they were and
     places Linear outside [0, 1]; without MLP-64 the bounds fall back to every aggregated policy."""
-    from scn.experiments.report import aggregate_rows, training_rows
+    from scn.experiments.report import aggregate_rows
 
     def iqms(root):
         inv = load_inventory(root)

@@ -166,7 +166,7 @@ _SECTIONS: tuple[_Builder, ...] = (
     _curves,
     _single("robustness", lambda d: robustness_rows(d.inv), markdown.section_robustness,
             figures.plot_robustness),
-    _single("ablation", lambda d: ablation_rows(d.training), markdown.section_ablation,
+    _single("ablation", lambda d: ablation_rows(d.training, d.inv.runs), markdown.section_ablation,
             figures.plot_ablation),
     _single("learned_structure", lambda d: learned_structure_rows(d.inv),
             markdown.section_structure),

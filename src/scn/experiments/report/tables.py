@@ -122,15 +122,21 @@ def _vs_row(env_id: str, algo: str, comparison: str, scn: str, mlp: str, seeds: 
         average_improvement_percent=metrics.improvement_percent(a_s, a_m), complete=complete)
 
 
+def _finished_by_key(runs: Iterable[Run]) -> dict[Key, list[Run]]:
+    """The finished runs with a finite final reward, per (env, algo, policy)."""
+    by_key: dict[Key, list[Run]] = defaultdict(list)
+    for r in runs:
+        if r.status == "finished" and math.isfinite(r.final):
+            by_key[r.key].append(r)
+    return dict(by_key)
+
+
 def scn_vs_mlp_rows(training: list[TrainingRow], runs: Iterable[Run]) -> list[ScnVsMlpRow]:
     """Section 2 (Table 1 style): best scn-* vs best mlp-* per (env, algo) by mean final reward,
     and the paper's same-size pair (scn-16 vs mlp-64, cnn-scn-8 vs cnn-mlp-512), from the
     finished ``runs`` of the cells in ``training``; ``complete`` when no cell of the pair has
     fewer finished seeds than its manifest expects."""
-    by_key: dict[Key, list[Run]] = defaultdict(list)
-    for r in runs:
-        if r.status == "finished" and math.isfinite(r.final):
-            by_key[r.key].append(r)
+    by_key = _finished_by_key(runs)
     groups: dict[tuple[str, str], list[TrainingRow]] = defaultdict(list)
     for row in training:
         if by_key.get(row.key):
@@ -199,12 +205,15 @@ def robustness_rows(inv: Inventory) -> list[RobustnessRow]:
 
 
 # -- section 5: ablation ----------------------------------------------------------------------
-def ablation_rows(training: list[TrainingRow]) -> list[AblationRow]:
+def ablation_rows(training: list[TrainingRow], runs: Iterable[Run]) -> list[AblationRow]:
     """Section 5: per (env, algo) and scn-W, final reward of scn-W, linear and the ablation MLP
-    mlp-W (an MLP with the label's width: the size of SCN's nonlinear module). Where some scn-W
-    of an (env, algo) has both parts, an scn-W with one only (a size-sweep run beside the
-    ablation's Linear) is left out."""
+    mlp-W (an MLP with the label's width: the size of SCN's nonlinear module), each averaged
+    over the seeds the group's members all ran (an SCN-16 of seeds 1-5 beside parts of seeds
+    1-3 shows seeds 1-3; with no seed in common, each its own). Where some scn-W of an (env,
+    algo) has both parts, an scn-W with one only (a size-sweep run beside the ablation's Linear)
+    is left out."""
     by = {r.key: r for r in training if r.seeds > 0}
+    finished = _finished_by_key(runs)
     groups: dict[tuple[str, str], list[list]] = {}
     for (env_id, algo, policy), row in sorted(by.items()):
         if family(policy) != "scn":
@@ -217,9 +226,15 @@ def ablation_rows(training: list[TrainingRow]) -> list[AblationRow]:
     out = []
     for (env_id, algo), scns in groups.items():
         complete = [m for m in scns if all(r is not None for _, r in m)]
-        out += [AblationRow(env_id, algo, m[0][1].policy, role, r.policy, r.seeds, r.final_mean,
-                            r.final_std, r.average_mean, r.average_std)
-                for m in complete or scns for role, r in m if r is not None]
+        for m in complete or scns:
+            present = [(role, r.policy, finished.get(r.key, [])) for role, r in m if r is not None]
+            shared = set.intersection(*(_seeds(rs) for _, _, rs in present))
+            for role, policy, rs in present:
+                mine = [x for x in rs if not shared or x.seed in shared]
+                fin = metrics.mean_std([x.final for x in mine])
+                avg = metrics.mean_std([x.average for x in mine])
+                out.append(AblationRow(env_id, algo, m[0][1].policy, role, policy, fin.n,
+                                       fin.mean, fin.std, avg.mean, avg.std))
     return out
 
 
