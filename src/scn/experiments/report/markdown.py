@@ -239,9 +239,9 @@ def section_ablation(rows: list[AblationRow]) -> str:
               _pm(r.final_mean, r.final_std), _pm(r.average_mean, r.average_std))
              for r in rows]
     return ("## 5. Ablation\n\nFinal reward of SCN, the Linear policy and the ablation MLP "
-            "(mlp-W, the width of SCN's nonlinear module), mean ± std over the seeds its members all "
-            "ran (an SCN of more seeds than its parts shows those seeds only; section 1 has "
-            "all). Table: `ablation.csv`.\n\n![ablation](ablation.png)\n\n" +
+            "(mlp-W, the width of SCN's nonlinear module), mean ± std over the seeds its "
+            "members all ran (an SCN of more seeds than its parts shows those seeds only; "
+            "section 1 has all). Table: `ablation.csv`.\n\n![ablation](ablation.png)\n\n" +
             _md_table(["env", "algo", "SCN", "role", "policy", "seeds", "final reward",
                        "average reward"], table))
 
