@@ -246,6 +246,11 @@ def test_manifest_round_trip(tmp_path):
     assert ev["path"] == "evals/Hopper-v5/es/pseudo-scn1-16/seed-2/full_none_0.json"
     assert ev["sources"] == ["Hopper-v5/es/linear/seed-2", "Hopper-v5/es/mlp1-16/seed-2"]
     assert load_manifest(tmp_path) == sw
+    # a manifest with a setting this version does not know (a newer scn's) is refused, saying why
+    doc["cells"][0]["config"]["a_later_setting"] = 1
+    (tmp_path / "sweep.json").write_text(json.dumps(doc))
+    with pytest.raises(ScnError, match=r"a_later_setting.*another version of scn may have"):
+        load_manifest(tmp_path)
 
 
 def test_manifest_merges_and_keeps_statuses(tmp_path):

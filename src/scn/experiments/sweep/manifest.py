@@ -31,8 +31,9 @@ def load_manifest(runs_dir: str | os.PathLike) -> Sweep:
         raise ScnError(f"{path} is corrupt ({e}); nothing was changed") from e
     try:
         return Sweep.from_json(doc)
-    except ScnError as e:
-        raise ScnError(f"{path}: {e}") from e
+    except ScnError as e:  # e.g. a trainer setting this version of scn does not know
+        raise ScnError(f"{path}: {e} (another version of scn may have written it; a sweep of "
+                       "this version needs its own --out)") from e
 
 
 def write_manifest(sweep: Sweep, runs_dir: str | os.PathLike,
