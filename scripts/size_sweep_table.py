@@ -11,8 +11,8 @@ reward), as docs/results.md shows it.
 
 from __future__ import annotations
 
+import argparse
 import statistics
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -72,15 +72,23 @@ def table1(root: str, seeds: set[int] | None = None) -> None:
               f"{_means(runs)} | {final} / {average} |")
 
 
+def _seed_set(text: str) -> set[int]:
+    try:
+        return {int(s) for s in text.split(",")}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds are integers as 1,2,3, got {text!r}") from None
+
+
 if __name__ == "__main__":
-    argv = sys.argv[1:]
-    algo = "ppo"
-    if "--algo" in argv:
-        i = argv.index("--algo")
-        algo, argv = argv[i + 1], argv[:i] + argv[i + 2:]
-    args = [a for a in argv if a != "--table1"]
-    chosen = {int(s) for s in args[1].split(",")} if len(args) > 1 else None
-    if "--table1" in argv:
-        table1(args[0], chosen)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("root", help="a runs directory or results archive")
+    parser.add_argument("seeds", nargs="?", type=_seed_set, help="e.g. 1,2,3 (default: all)")
+    parser.add_argument("--table1", action="store_true", help="results.md's table (PPO)")
+    parser.add_argument("--algo", default="ppo", help="the trainer (default: ppo)")
+    args = parser.parse_args()
+    if args.table1 and args.algo != "ppo":
+        parser.error("--table1 is the paper's PPO table: leave out --algo")
+    if args.table1:
+        table1(args.root, args.seeds)
     else:
-        main(args[0], chosen, algo)
+        main(args.root, args.seeds, args.algo)

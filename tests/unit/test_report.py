@@ -689,8 +689,8 @@ def _with_settings(d, *, drop=(), backend=None, commit="a" * 40, **changes):
 
 def test_settings_section_names_what_differs_from_the_defaults_and_the_code(tmp_path):
     """Cells run with non-default settings are listed with them; a cell pooling runs of different
-    settings is marked and noted in section 8; configs older than a setting say so; the commits
-    are counted; settings.csv has every cell."""
+    settings is marked and noted in section 8; a setting an older config predates is its
+    default; the commits are counted; settings.csv has every cell."""
     root = tmp_path / "runs"
     for seed in (1, 2):  # seed 2's config is older than anneal_clip: it ran with its default
         _with_settings(write_run(root, "EnvA-v0", "scn-16", seed, [1.0] * 20),

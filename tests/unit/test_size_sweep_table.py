@@ -52,3 +52,16 @@ def test_another_trainers_runs(script, tmp_path, capsys):
     _grid(tmp_path)
     script.main(str(tmp_path), None, algo="es")
     assert capsys.readouterr().out.splitlines()[2:] == ["| Hopper-v5 | scn-8 | 4:9 | 9 | 9 |"]
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / f"{SCRIPT}.py"
+    for args, says in ((["1,x"], "seeds are integers"),
+                       (["--table1", "--algo", "es"], "leave out --algo")):
+        done = subprocess.run([sys.executable, str(path), str(tmp_path), *args],
+                              capture_output=True, text=True)
+        assert done.returncode == 2 and says in done.stderr.splitlines()[-1]
