@@ -1,0 +1,120 @@
+"""How large each part of a trained SCN's action is on the states its own policy visits.
+
+Usage: python scripts/stream_terms.py ENV_ID POLICY_FILE [POLICY_FILE ...] [--split 27]
+       [--episodes 5] [--seed 100]
+
+Plays ``--episodes`` deterministic episodes of each ``policy.scn`` (reset seeds ``--seed``,
+``--seed + 1``, ...); for an SCN, splits its raw output ``u_n(s) + K s + b`` (``s`` the normalised,
+clipped observation) into the nonlinear stream ``u_n(s)``, the linear stream's part from the
+observation entries before ``--split`` (``K[:split] s[:split]``), its part from the entries from
+``--split`` on (``K[split:] s[split:]``: on Ant-v5, with 27, the 78 contact forces; 0 where
+``--split`` is the observation's size) and the bias ``b``. Prints, per policy file, the root mean
+square of each part over every step and action entry (the actions' bounds are +-1 on the MuJoCo
+tasks), how often an entry from ``--split`` on sits at the normaliser's clip, and the mean return of
+the same episodes (same reset seeds) played with ``K[split:]`` set to 0. For any policy (SCN, MLP,
+Linear): the mean return, and that of the same episodes played with the entries from ``--split``
+on held at the normaliser's running mean (normalised to 0: the whole network stops seeing them
+move). A markdown table, one row per policy file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from scn.envs import make_env
+from scn.errors import ScnError
+from scn.policies.layout import read_layers
+from scn.policies.params import load_policy
+
+PARTS = ("u_n(s)", "K s (entries before split)", "K s (entries from split)", "b", "raw output")
+
+
+def measure(env_id: str, path: str, split: int, episodes: int = 5, seed: int = 100) -> dict:
+    """Mean returns as trained and without the late entries; for SCNs the parts' RMS too."""
+    player = load_policy(path)
+    if player.prev_obs or player.obs_norm is None:
+        raise ScnError(f"{path}: only policies with a normaliser that read one observation")
+    size = int(np.prod(player.policy.obs_shape))
+    if not 0 < split <= size:
+        raise ScnError(f"--split {split} is outside the observation (1..{size})")
+    states, returns = _play(env_id, player.act, episodes, seed)
+    mean = np.asarray(player.obs_norm.mean, np.float32).ravel()
+
+    def late_entries_at_mean(obs):  # normalised to 0: the network does not see them move
+        return player.act(np.concatenate([obs[..., :split], mean[split:]], axis=-1))
+
+    out = {"steps": len(states), "return": float(np.mean(returns)), "rms": None, "at_clip": None,
+           "return_at_mean": float(np.mean(_play(env_id, late_entries_at_mean, episodes, seed)[1])),
+           "return_without_k": None}
+    layers = read_layers(player.policy, player.params)
+    if layers.linear is None or layers.mlp is None:  # not an SCN: no streams to split
+        return out
+    kernel, bias = layers.linear.kernel, layers.linear.bias
+    raw = np.asarray(states)
+    s = _normalise(player, raw)
+    parts = [player.raw(raw, view="nonlinear"), s[:, :split] @ kernel[:split],
+             s[:, split:] @ kernel[split:], np.broadcast_to(bias, (len(s), bias.size)),
+             player.raw(raw)]
+    out["rms"] = [float(np.sqrt(np.mean(np.square(p)))) for p in parts]
+
+    def without_late_k(obs):  # the same SCN with K[split:] set to 0
+        late = _normalise(player, obs)[..., split:] @ kernel[split:]
+        return player.policy.postprocess(player.raw(obs) - late, np)
+
+    out["return_without_k"] = float(np.mean(_play(env_id, without_late_k, episodes, seed)[1]))
+    at_clip = np.abs(s[:, split:]) >= player.obs_clip - 1e-6
+    out["at_clip"] = float(np.mean(at_clip)) if at_clip.size else None
+    return out
+
+
+def _normalise(player, obs: np.ndarray) -> np.ndarray:
+    return player.obs_norm.normalize(obs, player.obs_clip,
+                                     min_var=player.obs_min_var or 0.0).astype(np.float32)
+
+
+def _play(env_id: str, act, episodes: int, seed: int) -> tuple[list, list[float]]:
+    """The observations met and the return of each of ``episodes`` deterministic episodes."""
+    env = make_env(env_id)
+    states, returns = [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        total, done = 0.0, False
+        while not done:
+            states.append(obs)
+            obs, reward, terminated, truncated, _ = env.step(act(obs))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return states, returns
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("env_id")
+    p.add_argument("policy_files", nargs="+")
+    p.add_argument("--split", type=int, default=27)
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=100)
+    args = p.parse_args(argv)
+    try:
+        rows = [(path, measure(args.env_id, path, args.split, args.episodes, args.seed))
+                for path in args.policy_files]
+    except (ScnError, OSError) as e:
+        p.error(str(e))
+    sys.stdout.write("| policy file | steps | return | " + " | ".join(PARTS)
+                     + " | entries from split at the clip | return with K[split:] = 0"
+                     + " | return with the entries from split at their mean |\n")
+    sys.stdout.write("| --- " + "| ---: " * (len(PARTS) + 5) + "|\n")
+    for path, m in rows:
+        cells = [str(m["steps"]), f"{m['return']:.0f}"]
+        cells += ["-"] * len(PARTS) if m["rms"] is None else [f"{v:.3f}" for v in m["rms"]]
+        cells.append("-" if m["at_clip"] is None else f"{100 * m['at_clip']:.1f}%")
+        cells.append("-" if m["return_without_k"] is None else f"{m['return_without_k']:.0f}")
+        cells.append(f"{m['return_at_mean']:.0f}")
+        sys.stdout.write(f"| {path} | " + " | ".join(cells) + " |\n")
+
+if __name__ == "__main__":
+    main()
