@@ -1,5 +1,6 @@
 """GAE, the clipped PPO loss and the learning-rate schedule against hand-computed values;
-the epochs' sample orders; the optimizer state's checkpoint layout; the policy's init gains."""
+the epochs' sample orders; the optimizer state's checkpoint layout; the policy's init gains; the
+linear stream's inputs (``linear_inputs``)."""
 
 import jax
 import jax.numpy as jnp
@@ -140,3 +141,36 @@ def test_init_gains_reach_the_learners_policy():
         np.testing.assert_array_equal(body["linear"]["kernel"], 0.0)
     finally:
         learner.close()
+
+
+def test_linear_inputs_keep_the_linear_stream_off_the_later_entries():
+    """``--ppo.linear-inputs 2`` on Pendulum (cos, sin, angular velocity): K's row for the
+    angular velocity starts at 0 and stays exactly 0 through the updates, while the rows K
+    reads and the nonlinear stream, which reads every entry, train."""
+    run = RunSpec("Pendulum-v1", "scn-4", 1, 256)
+    cfg = PPOConfig(num_steps=64, num_minibatches=2, update_epochs=2, linear_inputs=2)
+    learner = PPOLearner(run, cfg)
+    try:
+        learner.start()
+        start = jax.device_get(learner.state.params["policy"]["params"]["body"])
+        np.testing.assert_array_equal(start["linear"]["kernel"][2:], 0.0)
+        for iteration in range(3):
+            learner.iterate(iteration)
+        end = jax.device_get(learner.state.params["policy"]["params"]["body"])
+    finally:
+        learner.close()
+    np.testing.assert_array_equal(end["linear"]["kernel"][2:], 0.0)
+    assert not np.allclose(end["linear"]["kernel"][:2], start["linear"]["kernel"][:2])
+    hidden = "hidden_0"  # the nonlinear stream's first layer, its row for the angular velocity
+    assert not np.allclose(end["nonlinear"][hidden]["kernel"][2],
+                           start["nonlinear"][hidden]["kernel"][2])
+
+
+@pytest.mark.parametrize(("spec", "inputs", "message"), [
+    ("mlp-8", 2, "mlp-8x8 has no linear stream over the observation"),
+    ("scn-4", 4, "must be 1..3 observation entries"),
+])
+def test_linear_inputs_the_policy_cannot_take_are_refused(spec, inputs, message):
+    with pytest.raises(ScnError, match=message):
+        PPOLearner(RunSpec("Pendulum-v1", spec, 1, 256),
+                   PPOConfig(num_steps=64, linear_inputs=inputs))

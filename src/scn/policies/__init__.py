@@ -2,7 +2,16 @@
 
 from scn.policies.heads import Categorical, DiagGaussian
 from scn.policies.inference import InferencePolicy, SumPolicy, numpy_forward, pseudo_scn
-from scn.policies.layout import CPG, Affine, FlatLayout, Layers, ravel, read_layers, to_params
+from scn.policies.layout import (
+    CPG,
+    Affine,
+    FlatLayout,
+    Layers,
+    linear_input_mask,
+    ravel,
+    read_layers,
+    to_params,
+)
 from scn.policies.modules import MLP, POLICY_GAIN, SCN, Linear, Locomotor, NatureCNN
 from scn.policies.params import (
     ParamCount,
@@ -47,6 +56,7 @@ __all__ = [
     "SumPolicy",
     "count_params",
     "count_value_head",
+    "linear_input_mask",
     "load_policy",
     "make_critic",
     "make_policy",

@@ -127,6 +127,30 @@ def to_params(policy: Policy, layers: Layers) -> Params:
     return {"params": tree}
 
 
+def linear_input_mask(policy: Policy, first: int) -> Params:
+    """Ones shaped like ``policy``'s params, with zeros on the linear stream's kernel rows from
+    observation entry ``first`` on: multiplied into the params and their gradients, it keeps
+    ``K`` from reading those entries (PPO's ``linear_inputs``).
+
+    Raises:
+        ScnError: the policy has no linear stream over the raw observation (MLPs, CNN specs), or
+            ``first`` is not in ``1..obs_size``.
+    """
+    spec = policy.spec
+    if spec.cnn or spec.kind not in ("linear", "scn", "loco"):
+        raise ScnError(f"{spec.name} has no linear stream over the observation whose inputs "
+                       "could be limited (linear, scn and loco policies have one)")
+    template = jax.eval_shape(policy.init, jax.random.key(0))
+    mask = jax.tree.map(lambda x: np.ones(x.shape, np.float32), template)
+    body = mask["params"][BODY]
+    kernel = (body if spec.kind == "linear" else body[LINEAR])[KERNEL]
+    if not 0 < first <= kernel.shape[0]:
+        raise ScnError(f"the linear stream's inputs must be 1..{kernel.shape[0]} observation "
+                       f"entries (this env's observation size), got {first}")
+    kernel[first:] = 0.0
+    return mask
+
+
 def _np(a) -> np.ndarray:
     return np.asarray(a, np.float32)
 

@@ -30,6 +30,7 @@ from scn.errors import ScnError
 from scn.policies import (
     POLICY_GAIN,
     Policy,
+    linear_input_mask,
     make_critic,
     make_policy,
     make_value_head,
@@ -115,6 +116,12 @@ class PPOConfig:
     init_linear_gain: float = POLICY_GAIN
     """Orthogonal-init gain of the linear controller ``K`` (SCN's linear stream, the Linear
     policy); the paper does not give it: 0.01, as the policy output."""
+    linear_inputs: int = 0
+    """Let the linear controller ``K`` (SCN's and the Locomotor's linear stream, the Linear
+    policy) read only the first ``linear_inputs`` observation entries: its other rows start at 0
+    and get no gradient, so they stay 0; the nonlinear stream and the critic read every entry.
+    0: every entry (the paper's SCN). A probe of which inputs a linear stream should see (Ant-v5's
+    contact forces are its entries from 27 on)."""
 
     @property
     def batch_size(self) -> int:
@@ -126,7 +133,7 @@ class PPOConfig:
                      positive=("learning_rate", "clip_coef", "max_grad_norm", "adam_eps",
                                "clip_obs", "clip_reward"),
                      non_negative=("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain",
-                                   "obs_min_var"),
+                                   "obs_min_var", "linear_inputs"),
                      unit=("gamma", "gae_lambda"))
         if self.batch_size % self.num_minibatches:
             raise ScnError(f"PPOConfig.num_minibatches ({self.num_minibatches}) must divide "
@@ -221,16 +228,21 @@ def epoch_permutations(cfg: PPOConfig, seed: int, iteration: int) -> np.ndarray:
                      for _ in range(cfg.update_epochs)])
 
 
-def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation):
+def make_update(policy: Policy, critic, cfg: PPOConfig, optimizer: optax.GradientTransformation,
+                policy_mask: dict | None = None):
     """The whole PPO update of one iteration as one jitted function
     ``(state, batch, permutations[, clip_coef]) -> (state, metrics)``, ``permutations`` from
-    ``epoch_permutations``, ``clip_coef`` this iteration's clipping range (``anneal_clip``)."""
+    ``epoch_permutations``, ``clip_coef`` this iteration's clipping range (``anneal_clip``).
+    ``policy_mask`` (``linear_input_mask``) multiplies the policy's gradients: where it is 0 a
+    parameter gets no gradient, and Adam, whose moments stay 0 there, leaves it where it is."""
     mb_size = cfg.batch_size // cfg.num_minibatches
     grad_fn = jax.grad(ppo_loss, has_aux=True)
 
     def minibatch_step(carry, mb, clip):
         params, opt_state = carry
         grads, metrics = grad_fn(params, mb, policy, critic, cfg, clip)
+        if policy_mask is not None:
+            grads = {**grads, "policy": jax.tree.map(jnp.multiply, grads["policy"], policy_mask)}
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), metrics
 
@@ -494,11 +506,14 @@ class PPOLearner:
         self.total_timesteps = self.num_updates * cfg.batch_size
         optimizer = make_optimizer(cfg, self.num_updates)
         policy = self.policy
+        mask = linear_input_mask(policy, cfg.linear_inputs) if cfg.linear_inputs else None
 
         @jax.jit  # one compilation instead of one per initializer and eager op
         def init(key):
             key_policy, key_critic = jax.random.split(key)
             pi_params = policy.init(key_policy, cfg.init_out_gain, cfg.init_linear_gain)
+            if mask is not None:  # K's rows past linear_inputs start at 0
+                pi_params = jax.tree.map(jnp.multiply, pi_params, mask)
             if cnn:  # the value head reads the trunk's features
                 _, conv, hidden = policy.apply_features(
                     pi_params, jnp.zeros((1, *policy.obs_shape), jnp.uint8))
@@ -510,7 +525,7 @@ class PPOLearner:
 
         self.init_state = init  # PRNG key -> PPOState
         self.state = init(jax.random.key(run.seed))
-        self.update = make_update(policy, critic, cfg, optimizer)
+        self.update = make_update(policy, critic, cfg, optimizer, mask)
 
     def done(self, iteration: int, timesteps: int) -> bool:
         return iteration >= self.num_updates
