@@ -133,8 +133,12 @@ class PPOConfig:
                      positive=("learning_rate", "clip_coef", "max_grad_norm", "adam_eps",
                                "clip_obs", "clip_reward"),
                      non_negative=("ent_coef", "vf_coef", "init_out_gain", "init_linear_gain",
-                                   "obs_min_var", "linear_inputs"),
+                                   "obs_min_var"),
                      unit=("gamma", "gae_lambda"))
+        n = self.linear_inputs
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ScnError("PPOConfig.linear_inputs must be an integer of at least 0 (0: every "
+                           f"observation entry), got {n!r}")
         if self.batch_size % self.num_minibatches:
             raise ScnError(f"PPOConfig.num_minibatches ({self.num_minibatches}) must divide "
                            f"num_envs x num_steps ({self.batch_size})")
