@@ -1,4 +1,5 @@
-"""docs/results.md's ablation and learned-structure table for one trainer, from a report's CSVs.
+"""The ablation and learned-structure table of docs/results/ablation.md for one trainer, from a
+report's CSVs.
 
 Usage: python scripts/ablation_table.py REPORT_DIR ALGO     (e.g. docs/experiments/paper-budget es)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The driving results in docs/results.md: SCN-16 vs MLP-64 with ES and PPO on both scenarios
+# The driving results in docs/results/driving.md: SCN-16 vs MLP-64 with ES and PPO on both scenarios
 # (v1 envs, 2M steps, the paper's seeds 1-5; each cell's five seeds train as one XLA program),
 # each trained policy evaluated over 100 episodes (deterministic; PPO also --stochastic), the
 # table (docs/experiments/driving/eval100-v1.csv) and the pictures in docs/driving/.

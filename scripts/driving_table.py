@@ -1,4 +1,5 @@
-"""The driving table of docs/results.md from a runs directory's ``seed-N.eval100*.json`` files.
+"""The driving table of docs/results/driving.md from a runs directory's ``seed-N.eval100*.json``
+files.
 
 Run: python scripts/driving_table.py RUNS [CSV]. Prints, per (scenario, algo, policy): each
 seed's 100-episode mean return (deterministic; PPO also sampled, ``--stochastic``), the number of

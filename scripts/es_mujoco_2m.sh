@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The ES runs behind docs/results.md: scn-16 and mlp-64 on HalfCheetah-v5 and Hopper-v5,
-# 2M steps, seeds 1..3, population 60 (the paper's 30 workers x 1 mirrored pair), sigma 0.1,
-# lr 0.01. Rerunning skips finished runs and resumes interrupted ones.
+# The ES runs behind docs/results/reduced-budget.md: scn-16 and mlp-64 on HalfCheetah-v5 and
+# Hopper-v5, 2M steps, seeds 1..3, population 60 (the paper's 30 workers x 1 mirrored pair), sigma
+# 0.1, lr 0.01. Rerunning skips finished runs and resumes interrupted ones.
 # Usage: bash scripts/es_mujoco_2m.sh [OUT_DIR] [STEPS] [EXTRA scn train ARGS...]
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The reduced-budget reproduction of the paper's experiment sets 1-4 on HalfCheetah-v5 and
-# Hopper-v5 recorded in docs/results.md: PPO 250k steps, ES 400k steps, seeds 1-3 (the paper:
+# The reduced-budget reproduction of the paper's experiment sets 1-4 on HalfCheetah-v5 and Hopper-v5
+# recorded in docs/results/reduced-budget.md: PPO 250k steps, ES 400k steps, seeds 1-3 (the paper:
 # 2M steps, seeds 1-5). All sets share one runs directory, so runs they have in common are trained
 # once. Rerunning skips finished runs and resumes interrupted ones.
 set -euo pipefail

@@ -1,4 +1,4 @@
-"""The learning tests' configurations, with their numbers printed (for docs/results.md).
+"""The learning tests' configurations, with their numbers printed (for docs/results/trainers.md).
 
 Usage: python scripts/learning_checks.py OUT_DIR
 PPO (ppo2 defaults, 40,960 steps) and ES (sigma 0.1, lr 0.01) on InvertedPendulum-v5; prints the

@@ -29,7 +29,7 @@ VARIANTS = {
     "k-1": ("--ppo.init-linear-gain", "1.0"),
     "k-0": ("--ppo.init-linear-gain", "0.0"),
 }
-# (env, policy, variant, seeds): the grid of docs/results.md
+# (env, policy, variant, seeds): the grid of docs/results/ppo-scn-gap.md
 GRID = [
     ("HalfCheetah-v5", "scn-16", "ppo2", range(100, 108)),
     ("HalfCheetah-v5", "scn-16", "out-1", range(100, 108)),

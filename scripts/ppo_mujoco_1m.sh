@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The PPO runs behind docs/results.md: scn-16 and mlp-64 on HalfCheetah-v5 and Hopper-v5,
-# 1M steps, seeds 1..3, Baselines ppo2 defaults. Rerunning skips finished runs and resumes
-# interrupted ones. Usage: bash scripts/ppo_mujoco_1m.sh [OUT_DIR] [STEPS]
+# The PPO runs behind docs/results/reduced-budget.md: scn-16 and mlp-64 on HalfCheetah-v5 and
+# Hopper-v5, 1M steps, seeds 1..3, Baselines ppo2 defaults. Rerunning skips finished runs and
+# resumes interrupted ones. Usage: bash scripts/ppo_mujoco_1m.sh [OUT_DIR] [STEPS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/ppo-1m}

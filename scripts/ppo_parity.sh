@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Our PPO MLP-64 at 1M steps, seed 1, with Baselines' time-limit semantics (truncation treated
 # as termination, the default) and with --ppo.bootstrap-truncation (SB3's), on HalfCheetah-v5
-# and Hopper-v5: the PPO parity table of docs/results.md. Usage: scripts/ppo_parity.sh OUT
+# and Hopper-v5: the PPO parity table of docs/results/trainers.md. Usage: scripts/ppo_parity.sh OUT
 set -euo pipefail
 out=${1:?usage: scripts/ppo_parity.sh OUT}
 for env in HalfCheetah-v5 Hopper-v5; do

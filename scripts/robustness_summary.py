@@ -2,7 +2,7 @@
 
 Prints, per env, noise kind and std, both policies' mean return and degradation (100 (R(0) -
 R(std)) / |R(0)|, ``scn report``'s definition), then the report's own count of the cells where
-SCN-16 degrades less: the comparison docs/results.md quotes for the paper's Figure 6.
+SCN-16 degrades less: the comparison docs/results/robustness.md quotes for the paper's Figure 6.
 
     python scripts/robustness_summary.py REPORT_DIR/robustness.csv
 """

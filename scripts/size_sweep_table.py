@@ -6,7 +6,7 @@ Usage: python scripts/size_sweep_table.py RUNS_DIR [SEEDS] [--table1] [--algo AL
 1's), so that every size is compared on the same seeds. ``--table1`` (PPO): only the sweep's
 sizes (scn-W, mlp-W), the six MuJoCo tasks in the paper's order, SCN widest first then MLP, and a
 last column with the paper's Table 1 (best size of each family; final / average episodic
-reward), as docs/results.md shows it.
+reward), as docs/results/table1-sizes.md shows it.
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ def main(root: str, seeds: set[int] | None = None, algo: str = "ppo") -> None:
 
 
 def table1(root: str, seeds: set[int] | None = None) -> None:
-    """The sweep's sizes on the six tasks beside the paper's Table 1 (docs/results.md)."""
+    """The sweep's sizes on the six tasks beside the paper's Table 1
+    (docs/results/table1-sizes.md)."""
     print("| task | policy | final, seeds " + " / ".join(map(str, sorted(seeds or ())))
           + " | mean final | mean average | paper Table 1 (best size) final / average |")
     print("| --- | --- | --- | ---: | ---: | --- |")

@@ -833,7 +833,8 @@ class ReportCmd:
     """Output directory (default RUNS_DIR/report)."""
     atari_tolerance: float = 0.05
     """Atari Table 3: SCN-8 wins a game when it scores at least MLP-512 minus this fraction of
-    the game's human - random gap ("similar counts as an SCN win"; docs/results.md says why)."""
+    the game's human - random gap ("similar counts as an SCN win"; docs/results/atari.md says
+    why)."""
     reference: str | None = None
     """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
 

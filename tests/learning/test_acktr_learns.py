@@ -2,7 +2,8 @@
 
 Baselines' settings need many more steps here (batches of 2,500 steps and a KL target of 0.002:
 mean training return 24 after 40k steps, seed 1); batches of 1,000 steps, a KL target of 0.01 and
-a KL clip of 0.1 take SCN-16 and MLP-64 to the maximum deterministic return (docs/results.md).
+a KL clip of 0.1 take SCN-16 and MLP-64 to the maximum deterministic return
+(docs/results/reduced-budget.md).
 Threshold: the final deterministic policy averages at least 900 over 5 evaluation episodes.
 """
 

@@ -1,8 +1,9 @@
 """OpenAI-ES with the paper's sigma 0.1 and lr 0.01 solves InvertedPendulum-v5 (max 1000).
 
-Measured on the development machine (docs/results.md): linear reaches 1000 with its unperturbed
-policy by ~141k steps (population 20, seed 1), scn-16 by ~91k (population 40, seed 2); each runs
-250k. Threshold: the final deterministic policy averages at least 900 over 5 evaluation episodes.
+Measured on the development machine (docs/results/trainers.md): linear reaches 1000 with its
+unperturbed policy by ~141k steps (population 20, seed 1), scn-16 by ~91k (population 40, seed 2);
+each runs 250k. Threshold: the final deterministic policy averages at least 900 over 5 evaluation
+episodes.
 """
 
 import pytest

@@ -50,16 +50,15 @@ ENV_GROUPS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 LOCOMOTION_ENVS: tuple[str, ...] = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5",
                                     "Humanoid-v5")
 DRIVING_ENVS: tuple[str, ...] = ("scn/UnprotectedLeftTurn-v1", "scn/Merge-v1")
-# PPO on the driving envs (the paper gives no settings): 256 envs stepped inside XLA, 32 steps
-# each, 4 minibatches x 4 epochs with a learning rate of 2e-3 (ppo2: 3e-4). These solved both
-# v0 scenarios with SCN-16 and MLP-64 on seeds 1-3 (docs/results.md; on the v1 left turn, whose
-# traffic needs waiting for a gap, PPO mostly waits out the limit, and the changes tried on seeds
-# >= 100 did not fix that, so they stay) at 4x the speed of the
-# settings before them (64 envs x 128 steps, 16 minibatches x 10 epochs, 3e-4;
-# docs/benchmarks.md); with 3e-4, 4 x 4 epochs fall short on the left turn (seeds 1, 2: SCN-16
-# 53 / 31). An entropy bonus of 0.03 keeps the Gaussian from settling on "brake" at the
-# left-turn stop line (where every braking action looks the same, so nothing pulls the mean
-# back): with the settings before, left-turn evaluations (seed 1, SCN-16 / MLP-64) 62 / 10
+# PPO on the driving envs (the paper gives no settings): 256 envs stepped inside XLA, 32 steps each,
+# 4 minibatches x 4 epochs with a learning rate of 2e-3 (ppo2: 3e-4). These solved both v0 scenarios
+# with SCN-16 and MLP-64 on seeds 1-3 (docs/results/driving.md; on the v1 left turn, whose traffic
+# needs waiting for a gap, PPO mostly waits out the limit, and the changes tried on seeds >= 100 did
+# not fix that, so they stay) at 4x the speed of the settings before them (64 envs x 128 steps, 16
+# minibatches x 10 epochs, 3e-4; docs/benchmarks.md); with 3e-4, 4 x 4 epochs fall short on the left
+# turn (seeds 1, 2: SCN-16 53 / 31). An entropy bonus of 0.03 keeps the Gaussian from settling on
+# "brake" at the left-turn stop line (where every braking action looks the same, so nothing pulls
+# the mean back): with the settings before, left-turn evaluations (seed 1, SCN-16 / MLP-64) 62 / 10
 # without it, 56 / 93 with 0.03, 77 / 40 with 0.1.
 DRIVING_PPO = PPOConfig(num_envs=256, num_steps=32, num_minibatches=4, update_epochs=4,
                         learning_rate=2e-3, ent_coef=0.03)

@@ -27,8 +27,8 @@ kfac-jax expresses all of it:
   get a scaled-identity block: ``g / (1 + damping)``, next to Baselines' unpreconditioned
   gradient for them.
 
-What kfac-jax cannot express, and what is done instead (docs/results.md measures whether it
-matters):
+What kfac-jax cannot express, and what is done instead (docs/results/reduced-budget.md measures
+whether it matters):
 
 * Baselines' cold start (the first ``cold_iter`` updates are plain momentum SGD while the factors
   are averaged; ``cold_iter`` 1 for the MuJoCo policy, 50 for its value function, 10 on Atari): here
@@ -40,14 +40,14 @@ matters):
   ``inverse_every`` updates;
 
 One detail kfac-jax does differently is put back by hand: with a changing learning rate (the
-KL-adaptive step size, the annealed rate) TF's momentum multiplies the whole accumulated velocity
-by the current rate, while kfac-jax keeps the velocity of the last step as it was. ``KfacStep``
-rescales kfac-jax's velocity by ``lr_new / lr_old`` before each step, which makes the two the
-same update (``ACKTRConfig.tf_momentum``, on by default). It matters to the step-size rule
-(docs/results.md): on InvertedPendulum-v5 (Baselines' settings, seed 1, 40k steps) kfac-jax's own
-momentum keeps the KL at 0.020-0.037 over the last 8 iterations, ten times the target, while the
-rule cuts the step size from 0.23 to 0.006; with the rescaling the KL stays near the target
-(0.0024-0.0049) and the step size ends at its initial 0.03.
+KL-adaptive step size, the annealed rate) TF's momentum multiplies the whole accumulated velocity by
+the current rate, while kfac-jax keeps the velocity of the last step as it was. ``KfacStep``
+rescales kfac-jax's velocity by ``lr_new / lr_old`` before each step, which makes the two the same
+update (``ACKTRConfig.tf_momentum``, on by default). It matters to the step-size rule
+(docs/results/reduced-budget.md): on InvertedPendulum-v5 (Baselines' settings, seed 1, 40k steps)
+kfac-jax's own momentum keeps the KL at 0.020-0.037 over the last 8 iterations, ten times the
+target, while the rule cuts the step size from 0.23 to 0.006; with the rescaling the KL stays near
+the target (0.0024-0.0049) and the step size ends at its initial 0.03.
 
 kfac-jax 0.0.8 was written against a JAX whose ``Primitive.get_bind_params`` returned
 ``(subfuns, params)``; JAX 0.10 returns the params alone (call primitives carry their

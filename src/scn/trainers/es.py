@@ -95,7 +95,7 @@ class ESConfig:
     """Probability that a member's rollout contributes to the observation statistics. es-starter
     records 1% of a generation of at least 10,000 episodes, so at least 100 episodes a generation;
     of our 60 members 1% would be 0.6 and the normaliser would stay at its start for most of a
-    run (docs/results.md), so every rollout contributes."""
+    run (docs/results/trainers.md), so every rollout contributes."""
     obs_clip: float = 5.0
     """Clip normalised observations to +-obs_clip."""
     obs_min_var: float = 1e-2
