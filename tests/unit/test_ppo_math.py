@@ -13,7 +13,14 @@ from scn.errors import ScnError
 from scn.policies import ActionSpace, make_critic, make_policy
 from scn.trainers.base import RunSpec
 from scn.trainers.common import explained_variance, gae, linear_schedule, restore_layout
-from scn.trainers.ppo import PPOConfig, PPOLearner, epoch_permutations, make_optimizer, ppo_loss
+from scn.trainers.ppo import (
+    HostCollector,
+    PPOConfig,
+    PPOLearner,
+    epoch_permutations,
+    make_optimizer,
+    ppo_loss,
+)
 
 
 def test_gae_hand_computed():
@@ -223,3 +230,13 @@ def test_critic_inputs_alone_leave_an_mlp_policy_whole():
 def test_critic_inputs_the_critic_cannot_take_are_refused(env, spec, inputs, message):
     with pytest.raises(ScnError, match=message):
         PPOLearner(RunSpec(env, spec, 1, 1024), PPOConfig(num_steps=64, critic_inputs=inputs))
+
+
+def test_a_refused_setting_closes_the_envs_the_learner_opened(monkeypatch):
+    """The envs open before the settings that need the policy are checked: a refusal closes them."""
+    closed, close = [], HostCollector.close
+    monkeypatch.setattr(HostCollector, "close", lambda self: (closed.append(self), close(self)))
+    with pytest.raises(ScnError, match=r"must be 1\.\.3 observation entries"):
+        PPOLearner(RunSpec("Pendulum-v1", "mlp-8", 1, 256),
+                   PPOConfig(num_steps=64, critic_inputs=4))
+    assert len(closed) == 1

@@ -528,17 +528,21 @@ class PPOLearner:
                            "steps): raise total_timesteps or lower num_steps")
         self.run, self.cfg = run, cfg
         self.collector, self.policy = make_collector(run, cfg)
+        try:
+            self._build_update(run, cfg)
+        except BaseException:  # the envs are open: close them whatever failed (a refused setting)
+            self.collector.close()
+            raise
+
+    def _build_update(self, run: RunSpec, cfg: PPOConfig) -> None:
+        """The critic, the optimizer, the initial state and the jitted update."""
         cnn = self.policy.spec.cnn
         critic = make_value_head(self.policy.spec) if cnn else make_critic(self.policy.obs_shape)
         self.num_updates = max(1, run.total_timesteps // cfg.batch_size)
         self.total_timesteps = self.num_updates * cfg.batch_size
         optimizer = make_optimizer(cfg, self.num_updates)
         policy = self.policy
-        try:
-            mask = input_masks(policy, critic, cfg)
-        except ScnError:  # a setting this policy cannot take: the envs are open already
-            self.collector.close()
-            raise
+        mask = input_masks(policy, critic, cfg)
 
         @jax.jit  # one compilation instead of one per initializer and eager op
         def init(key):
