@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The PPO runs behind docs/results/roboschool.md's Roboschool section: scn-16 and mlp-64 on
+# The PPO runs behind docs/results/roboschool.md: scn-16 and mlp-64 on
 # HopperBulletEnv-v0 and scn/AtlasForwardWalkBulletEnv-v0, 1M steps, Baselines ppo2 defaults.
 # Rerunning skips finished runs and resumes interrupted ones. The Atlas env needs
 # 'scn assets fetch roboschool' first.

@@ -3,11 +3,11 @@
 InvertedPendulum-v5 (max return 1000) in 40k steps, Baselines ppo2 defaults. Measured on the
 development machine (seeds 1, 2; docs/results/trainers.md): both policies reach 1000 in their last
 training episodes by iteration 17 of 20. Threshold: the deterministic policy (Gaussian mean)
-averages at least 900 over 5 evaluation episodes. About 25 s per policy on 2 cores.
+averages at least 900 over 5 evaluation episodes.
 
 CartPole-v1 (categorical head, max return 500) in 32k steps with 4 envs x 256 steps, 4 minibatches
 x 4 epochs, learning rate 1e-3. Measured (seeds 1-3): the argmax policy averages 500 (scn-16) and
-490-500 (mlp-64) over 5 evaluation episodes; threshold 400. About 4 s per policy.
+490-500 (mlp-64) over 5 evaluation episodes; threshold 400.
 """
 
 import pytest
