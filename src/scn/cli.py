@@ -1028,8 +1028,18 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_compilation_cache_max_size", 2 << 30)
 
 
+def limit_blas_threads() -> None:
+    """One OpenBLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise; before numpy or jax
+    loads it. jaxlib's LAPACK calls on the CPU (K-FAC's eigendecompositions in ACKTR) run on the
+    OpenBLAS scipy ships, whose idle workers spin: two ACKTR trainings side by side on two cores
+    ran ~8x slower with a worker per core (docs/benchmarks.md, benchmarks/sweep_threads.py). A
+    sweep's runs inherit it."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``scn`` console script."""
+    limit_blas_threads()
     enable_compilation_cache()
     try:
         argv = sys.argv[1:] if argv is None else list(argv)

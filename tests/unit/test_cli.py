@@ -174,6 +174,35 @@ def test_compilation_cache_location(tmp_path, env, expected):
     assert out == expected.format(tmp=tmp_path)
 
 
+_BLAS_THREADS = """
+import contextlib, ctypes, io
+from scn.cli import main
+with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+    main(["--help"])
+import jax.numpy as jnp
+jnp.linalg.eigh(jnp.eye(3))  # loads the OpenBLAS behind jaxlib's LAPACK
+counts = set()
+for path in {line.split()[-1] for line in open("/proc/self/maps") if "openblas" in line}:
+    lib = ctypes.CDLL(path)
+    for name in ("scipy_openblas_get_num_threads", "scipy_openblas_get_num_threads64_"):
+        if hasattr(lib, name):
+            counts.add(getattr(lib, name)())
+print(sorted(counts))
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc/self/maps")
+@pytest.mark.parametrize("given, expected", [(None, "[1]"), ("2", "[2]")])
+def test_the_cli_runs_openblas_on_one_thread_unless_told(given, expected):
+    """Idle OpenBLAS workers spin; two ACKTR runs side by side slowed each other ~8x."""
+    environ = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given:
+        environ["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", _BLAS_THREADS], env=environ,
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == expected
+
+
 def _info(steps, total=1000, ret=None):
     from scn.trainers import ProgressInfo
 
