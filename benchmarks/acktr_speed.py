@@ -1,7 +1,10 @@
 """ACKTR's training cost per env step against our PPO's, and the split of an ACKTR iteration.
 
-Run: .venv/bin/python benchmarks/acktr_speed.py [--env HalfCheetah-v5] [--policy scn-16]
-     [--iterations 6]
+Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/acktr_speed.py [--env HalfCheetah-v5]
+     [--policy scn-16] [--iterations 6]
+
+(``OPENBLAS_NUM_THREADS=1`` as the ``scn`` command sets it; without it OpenBLAS's spinning
+workers slow ACKTR's K-FAC steps, docs/benchmarks.md. The first line printed says which.)
 
 Both learners are built in this process on the same env and policy spec with their defaults
 (ACKTR: Baselines' acktr_cont, batches of > 2,500 steps of whole episodes, one policy K-FAC step
@@ -25,6 +28,7 @@ is the arithmetic Baselines' protocol asks for.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import jax
@@ -137,6 +141,8 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--repeats", type=int, default=10)
     args = ap.parse_args()
+    blas = os.environ.get("OPENBLAS_NUM_THREADS", "unset (one per core)")
+    print(f"OPENBLAS_NUM_THREADS={blas}\n")
     run = RunSpec(args.env, args.policy, 1, 10 ** 7)
     acktr = ContinuousACKTR(run, ACKTRConfig())
     ppo = PPOLearner(run, PPOConfig())
