@@ -8,6 +8,7 @@ import socket
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -26,6 +27,7 @@ from scn.experiments.sweep import (
     make_executor,
     preview_sweep,
     run_sweep,
+    scheduler,
 )
 from scn.trainers.base import Iteration, Trainer, register, unregister
 from scn.trainers.ppo import PPOConfig
@@ -130,6 +132,35 @@ class FakeExecutor(Executor):
     def close(self) -> None:
         self.closed = True
         self.queue.clear()
+
+
+class TimedExecutor(FakeExecutor):
+    """FakeExecutor on a fake clock: every run takes ``seconds``, two at a time."""
+
+    def __init__(self, clock: list[float], seconds: float):
+        super().__init__(slots=2)
+        self.clock, self.seconds = clock, seconds
+
+    def submit(self, job: Job) -> None:
+        job.started = self.clock[0]
+        super().submit(job)
+
+    def wait(self) -> tuple[Job, Outcome]:
+        self.clock[0] = max(self.clock[0], self.queue[0].started + self.seconds)
+        return super().wait()
+
+
+def test_time_to_go_counts_what_runs_in_flight_have_left(tmp_path, monkeypatch):
+    """Four 600 s runs two at a time: when the first ends, the second (started with it) is
+    about done, so 1,200 s of work are left, 10 min on two slots (not 3 x 600 / 2 = 15)."""
+    clock = [1000.0]
+    monkeypatch.setattr(scheduler, "time", SimpleNamespace(time=lambda: clock[0]))
+    lines = []
+    run_sweep(Sweep("s", tuple(toy(s) for s in range(1, 5))), tmp_path,
+              TimedExecutor(clock, 600.0), lines.append)
+    assert "3 to go, about 10 min at 600 s a run, 2 at a time" in lines[0]
+    assert "2 to go, about 10 min at 600 s a run" in lines[1]  # the third run has just begun
+    assert "1 to go, about 0 min" in lines[2]  # the fourth began with the third
 
 
 def finished_run(root: Path, c: Cell, summary: bool = True) -> Path:

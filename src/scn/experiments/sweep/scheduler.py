@@ -199,12 +199,16 @@ class Scheduler:
 
     def _to_go(self) -> str:
         """How many runs are left (some may turn out finished or busy) and, at the mean time of
-        the runs trained here so far, about how long they take ``slots`` at a time."""
+        the runs trained here so far, about how long they take ``slots`` at a time (a run in
+        flight counts with the time it has left at that mean)."""
         left = len(self.pending) + len(self.inflight)
         if not left or not self._walls:
             return ""
         per_run = sum(self._walls) / len(self._walls)
-        minutes = left * per_run / max(1, self.executor.slots) / 60
+        now = time.time()
+        work = len(self.pending) * per_run + sum(max(0.0, per_run - (now - job.started))
+                                                 for job in self.inflight.values())
+        minutes = work / max(1, self.executor.slots) / 60
         return (f"; {left} to go, about {minutes:.0f} min at {per_run:.0f} s a run, "
                 f"{self.executor.slots} at a time")
 
