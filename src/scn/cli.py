@@ -1031,9 +1031,9 @@ def enable_compilation_cache() -> None:
 def limit_blas_threads() -> None:
     """One OpenBLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise; before numpy or jax
     loads it. jaxlib's LAPACK calls on the CPU (K-FAC's eigendecompositions in ACKTR) run on the
-    OpenBLAS scipy ships, whose idle workers spin: two ACKTR trainings side by side on two cores
-    ran ~8x slower with a worker per core (docs/benchmarks.md, benchmarks/sweep_threads.py). A
-    sweep's runs inherit it."""
+    OpenBLAS scipy ships, whose idle workers spin and take the cores from XLA's threads and from
+    other trainings (docs/benchmarks.md, benchmarks/sweep_threads.py). A sweep's runs inherit
+    it."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
