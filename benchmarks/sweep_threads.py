@@ -9,12 +9,14 @@ defaults, Baselines' acktr_cont) are built in two processes started together; ea
 ``--iterations`` iterations after one warm-up iteration (compilation). The table gives the mean
 seconds per iteration of each process and the ratio to the default setting. The settings:
 
-* default: as a plain ``scn train`` starts, every pool sized to the machine;
+* default: every pool sized to the machine (as ``scn train`` ran before it set
+  ``OPENBLAS_NUM_THREADS=1``);
 * ``OPENBLAS_NUM_THREADS=1``: one thread for the OpenBLAS that scipy ships, behind jaxlib's
   LAPACK calls on the CPU (K-FAC's eigendecompositions); its idle workers spin;
 * both pools at one thread: the above and XLA:CPU's Eigen pool at one thread
-  (``--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1``), i.e.
-  ``scn.experiments.sweep.executors.single_thread_env``.
+  (``--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1``).
+
+The caller's own ``OPENBLAS_NUM_THREADS`` and ``XLA_FLAGS`` are left out of every setting.
 
 ``--alone`` adds each setting with one process only, for reference.
 """
@@ -28,6 +30,7 @@ import subprocess
 import sys
 import time
 
+THREAD_VARS = ("OPENBLAS_NUM_THREADS", "XLA_FLAGS")
 SETTINGS = {
     "default": {},
     "OPENBLAS_NUM_THREADS=1": {"OPENBLAS_NUM_THREADS": "1"},
@@ -54,12 +57,12 @@ def worker(env: str, policy: str, iterations: int) -> None:
 
 
 def run_setting(extra: dict, env: str, policies: list[str], iterations: int) -> dict[str, float]:
+    environ = {k: v for k, v in os.environ.items() if k not in THREAD_VARS} | extra
     procs = []
     for policy in policies:
         cmd = [sys.executable, __file__, "--worker", policy, "--env", env,
                "--iterations", str(iterations)]
-        procs.append(subprocess.Popen(cmd, env={**os.environ, **extra}, stdout=subprocess.PIPE,
-                                      text=True))
+        procs.append(subprocess.Popen(cmd, env=environ, stdout=subprocess.PIPE, text=True))
     out = {}
     for proc in procs:
         stdout, _ = proc.communicate()
