@@ -17,6 +17,7 @@ from scn.trainers import RunSpec, train
 from scn.trainers.acktr import ACKTRConfig
 
 ENV = "InvertedPendulum-v5"
+# the same settings as FAST in tests/learning/test_acktr_learns.py; change both together
 TEST_CONFIG = ACKTRConfig(batch_steps=1000, desired_kl=0.01, kl_clip=0.1)
 
 
