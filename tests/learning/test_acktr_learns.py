@@ -1,9 +1,8 @@
 """ACKTR's continuous variant (Baselines' acktr_cont on kfac-jax) solves InvertedPendulum-v5.
 
-Baselines' settings need many more steps here (batches of 2,500 steps and a KL target of 0.002:
-mean training return 24 after 40k steps, seed 1); batches of 1,000 steps, a KL target of 0.01 and
-a KL clip of 0.1 take SCN-16 and MLP-64 to the maximum deterministic return
-(docs/results/reduced-budget.md).
+Baselines' settings (batches of 2,500 steps, a KL target of 0.002) need many more steps here;
+batches of 1,000 steps, a KL target of 0.01 and a KL clip of 0.1 take SCN-16 and MLP-64 to the
+maximum deterministic return (docs/results/reduced-budget.md has both measurements).
 60k steps, not 40k: at 40k some seeds' runs have not settled yet, and which ones depends on the
 host's rounding (docs/results/reduced-budget.md).
 Threshold: the final deterministic policy averages at least 900 over 5 evaluation episodes.
