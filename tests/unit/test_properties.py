@@ -17,7 +17,7 @@ import types
 import typing
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from scn.envs.ids import split_env_id
@@ -222,5 +222,7 @@ def test_es_config_is_valid_or_refused(kwargs):
 
 @FAST
 @given(kwargs=_kwargs(RunSpec, required=("env_id", "policy", "seed", "total_timesteps")))
+# hypothesis found it: the message repeated the env id's part before "@", a line break in it
+@example(kwargs={"env_id": "\n@", "policy": "", "seed": 0, "total_timesteps": 0})
 def test_run_spec_is_valid_or_refused(kwargs):
     _check(RunSpec, kwargs, RUN_RANGES, "")

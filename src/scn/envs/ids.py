@@ -42,8 +42,9 @@ def split_env_id(env_id: str) -> tuple[str, dict[str, Any]]:
     for arg in _NEXT_ARG.split(args):
         key, eq, text = (s.strip() for s in arg.partition("="))
         if not eq or not key.isidentifier() or not text:
+            shown = base if base.isprintable() else "ENV_ID"  # the error stays one line
             raise ScnError(f"bad keyword argument {arg!r} in {env_id!r}: write "
-                           f"{base}{SEPARATOR}KEY=VALUE[,KEY=VALUE...]")
+                           f"{shown}{SEPARATOR}KEY=VALUE[,KEY=VALUE...]")
         if key in kwargs:
             raise ScnError(f"keyword argument {key!r} given twice in {env_id!r}")
         kwargs[key] = _value(text)

@@ -33,8 +33,11 @@ import numpy as np
 
 DT = 0.1  # s; the paper's simulator updates at 10 Hz
 
-_PIO2_HI = np.float32(1.5707963705062866)  # pi/2 split in two floats for the range reduction
-_PIO2_LO = np.float32(-4.371139000186243e-08)
+# pi/2 in three floats for the range reduction (Cephes' sinf split, doubled): the first two have
+# few significant bits, so k times them is exact for |k| < 2^13 with or without fused multiply-add
+_PIO2_A = np.float32(1.5703125)
+_PIO2_B = np.float32(4.837512969970703125e-4)
+_PIO2_C = np.float32(7.54978995489188216e-8)
 _TWO_PI = np.float32(2 * np.pi)
 
 
@@ -116,7 +119,7 @@ def sin_cos(x: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     float32 precision.
     """
     k = jnp.round(x * np.float32(2 / np.pi))
-    r = (x - k * _PIO2_HI) - k * _PIO2_LO
+    r = ((x - k * _PIO2_A) - k * _PIO2_B) - k * _PIO2_C
     s, c = _sin_poly(r), _cos_poly(r)
     q = k.astype(jnp.int32) & 3
     sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
