@@ -11,10 +11,10 @@ whether both hold. Runs in this process, with the caller's OpenBLAS threads and 
 from __future__ import annotations
 
 import argparse
-import csv
 import tempfile
 from pathlib import Path
 
+from scn import rundir
 from scn.evaluate import evaluate, load_run
 from scn.trainers import RunSpec, train
 from scn.trainers.acktr import ACKTRConfig
@@ -30,8 +30,8 @@ def run(policy: str, seed: int, steps: int) -> tuple[float, list[float]]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         train(RunSpec(ENV, policy, seed, steps, checkpoint_every=100), TEST_CONFIG, str(out))
-        with open(out / "progress.csv", newline="") as f:
-            best = max(float(r["ep_return_mean"]) for r in csv.DictReader(f) if r["ep_return_mean"])
+        rows = rundir.read_progress(out)
+        best = max(float(r["ep_return_mean"]) for r in rows if r["ep_return_mean"])
         trained, config = load_run(out)
         return best, evaluate(trained, config["env_id"], episodes=5, seed=100).returns
 

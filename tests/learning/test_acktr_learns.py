@@ -11,10 +11,9 @@ below depends on the host's rounding, so the final policy is not held to the max
 (docs/results/reduced-budget.md measures both quantities over seeds and roundings).
 """
 
-import csv
-
 import pytest
 
+from scn import rundir
 from scn.evaluate import evaluate, load_run
 from scn.trainers import RunSpec, train
 from scn.trainers.acktr import ACKTRConfig
@@ -26,8 +25,7 @@ FAST = ACKTRConfig(batch_steps=1000, desired_kl=0.01, kl_clip=0.1)
 def test_acktr_learns_inverted_pendulum(tmp_path, policy):
     out = tmp_path / policy
     train(RunSpec("InvertedPendulum-v5", policy, 1, 60_000, checkpoint_every=100), FAST, str(out))
-    with open(out / "progress.csv", newline="") as f:
-        curve = [float(r["ep_return_mean"]) for r in csv.DictReader(f) if r["ep_return_mean"]]
+    curve = [float(r["ep_return_mean"]) for r in rundir.read_progress(out) if r["ep_return_mean"]]
     assert max(curve) >= 800, curve[-10:]
     trained, config = load_run(out)
     result = evaluate(trained, config["env_id"], episodes=5, seed=100)
