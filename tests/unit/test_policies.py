@@ -262,7 +262,7 @@ def test_pseudo_scn_is_the_sum():
     lin, mlp = InferencePolicy(lin_policy, lin_params), InferencePolicy(mlp_policy, mlp_params)
     pseudo = pseudo_scn(lin, mlp)
     obs = obs_batch()
-    np.testing.assert_allclose(pseudo.act(obs), lin.act(obs) + mlp.act(obs), rtol=1e-6)
+    np.testing.assert_allclose(pseudo.raw(obs), lin.raw(obs) + mlp.raw(obs), rtol=1e-6)
     with pytest.raises(ScnError, match="pseudo-SCN"):
         pseudo_scn(mlp, lin)
     other, other_params = init("mlp-16", "ppo", ActionSpace.box(ACT + 1))
@@ -275,8 +275,20 @@ def test_views_select_streams_on_a_trained_scn_without_copying():
     params = jax.tree.map(lambda x: x + 0.2, params)
     host = InferencePolicy(policy, params)
     obs = obs_batch()
-    np.testing.assert_allclose(host.act(obs, view="linear") + host.act(obs, view="nonlinear"),
-                               host.act(obs), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(host.raw(obs, view="linear") + host.raw(obs, view="nonlinear"),
+                               host.raw(obs), rtol=1e-5, atol=1e-6)
+
+
+def test_deterministic_gaussian_action_is_the_mean_clipped_to_the_box():
+    """Training clips every env action, and MuJoCo charges control cost on the action sent."""
+    policy, params = init("scn-16", "ppo", ActionSpace.box(ACT, low=-0.4, high=0.4))
+    params = jax.tree.map(lambda x: x + 0.2, params)
+    host = InferencePolicy(policy, params)
+    raw, act = host.raw(obs_batch()), host.act(obs_batch())
+    assert np.abs(raw).max() > 0.4
+    np.testing.assert_array_equal(act, np.clip(raw, -0.4, 0.4))
+    np.testing.assert_allclose(np.asarray(policy.act(params, obs_batch())), act,
+                               rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -94,8 +94,9 @@ class InferencePolicy:
 
     ``act(obs)`` accepts one observation ``[*obs_shape]`` or a batch ``[B, *obs_shape]`` and
     returns ``[act]`` / ``[B, act]`` (discrete: an integer / ``[B]``). The deterministic action is
-    the Gaussian mean (PPO / ACKTR), the argmax of the logits, or the ES output clipped to the
-    action space. ``view`` runs SCN-L (``linear``) or SCN-N (``nonlinear``) on the same params.
+    the argmax of the logits, or the Gaussian mean (PPO / ACKTR) or ES output clipped to the
+    action space (``raw`` gives the unclipped output). ``view`` runs SCN-L (``linear``) or SCN-N
+    (``nonlinear``) on the same params.
     """
 
     def __init__(self, policy: Policy, params: Params, obs_norm: RunningMeanStd | None = None,

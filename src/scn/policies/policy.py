@@ -210,17 +210,18 @@ class Policy:
 
     def act(self, params: Params, obs: jax.Array, t: jax.Array | None = None,
             view: View = "full") -> jax.Array:
-        """Deterministic action: Gaussian mean, argmax of logits, or ES output clipped to bounds."""
+        """Deterministic action: argmax of the logits, or the Gaussian mean / ES output clipped to
+        the action space's bounds (what training and evaluation send to the env)."""
         return self.postprocess(self.apply(params, obs, t, view), jnp)
 
     def postprocess(self, out, xp=np):
-        """Raw output -> env action, with ``xp`` = numpy or jax.numpy."""
+        """Raw output -> env action, with ``xp`` = numpy or jax.numpy: the argmax of the logits,
+        or the output clipped to the box (a Gaussian head's mean too: its env actions are clipped
+        in training, and MuJoCo's control costs are computed on the unclipped action)."""
         if self.action.kind == "discrete":
             return xp.argmax(out, axis=-1)
-        if self.head == "deterministic":
-            return xp.clip(out, np.asarray(self.action.low, np.float32),
-                           np.asarray(self.action.high, np.float32))
-        return out
+        return xp.clip(out, np.asarray(self.action.low, np.float32),
+                       np.asarray(self.action.high, np.float32))
 
 
 def make_policy(spec: str | PolicySpec, algo: Algo, obs_space: gym.Space | tuple[int, ...],
