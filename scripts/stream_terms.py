@@ -4,21 +4,23 @@ Usage: python scripts/stream_terms.py ENV_ID POLICY_FILE [POLICY_FILE ...] [--sp
        [--episodes 5] [--seed 100]
 
 Plays ``--episodes`` deterministic episodes of each ``policy.scn`` (reset seeds ``--seed``,
-``--seed + 1``, ...; the action is the policy's output clipped to the action space, as training
-and ``scn eval`` send it). For an SCN, splits its raw output ``u_n(s) + K s + b`` (``s`` the
-normalised, clipped observation) into the nonlinear stream ``u_n(s)``, the linear stream's part
-from the observation entries before ``--split`` (``K[:split] s[:split]``), its part from the
-entries from ``--split`` on (``K[split:] s[split:]``: on Ant-v5, with 27, the 78 contact forces; 0
-where ``--split`` is the observation's size) and the bias ``b``. Prints, per policy file, the root
-mean square of each part over every step and action entry (the actions' bounds are +-1 on the
-MuJoCo tasks but Humanoid's +-0.4), how often an entry from ``--split`` on sits at the
-normaliser's clip, and the mean return of the same episodes (same reset seeds) played with
-``K[split:]`` set to 0. For any policy (SCN, MLP, Linear): the mean return, the share of its raw
-output's entries outside the action space's bounds on the states it visits, and the mean return of
-the same episodes played with the entries from ``--split`` on held at the normaliser's running
-mean (normalised to 0: the whole network stops seeing them move). A policy that reads ``[obs,
-previous obs]`` (ACKTR's continuous variant) has both halves split at ``--split``: ``K[split:]``
-stands for the rows of the late entries of both. A markdown table, one row per policy file."""
+``--seed+1``, ...; the action is the policy's output clipped to the action space, as training and
+``scn eval`` send it). For an SCN, splits its raw output ``u_n(s) + K s + b`` (``s`` the normalised,
+clipped observation) into the nonlinear stream ``u_n(s)``, the linear stream's part from the
+observation entries before ``--split`` (``K[:split] s[:split]``), its part from the entries from
+``--split`` on (``K[split:] s[split:]``: on Ant-v5, with 27, the 78 contact forces; 0 where
+``--split`` is the observation's size) and the bias ``b``. Prints, per policy file, the root mean
+square of each part over every step and action entry (the actions' bounds are +-1 on the MuJoCo
+tasks but Humanoid's +-0.4), how often an entry from ``--split`` on sits at the normaliser's clip,
+and the mean return of the same episodes (same reset seeds) played with ``K[split:]`` set to 0. For
+any policy (SCN, MLP, Linear): the mean return, the share of its raw output's entries outside the
+action space's bounds on the states it visits, the mean L1 norm of its input there (the normalised
+observation: how far one step of size ``d`` on every entry of a column of ``K`` moves that action
+entry, ``d`` times it, at most), and the mean return of the same episodes played with the entries
+from ``--split`` on held at the normaliser's running mean (normalised to 0: the whole network stops
+seeing them move). A policy that reads ``[obs, previous obs]`` (ACKTR's continuous variant) has both
+halves split at ``--split``: ``K[split:]`` stands for the rows of the late entries of both. A
+markdown table, one row per policy file."""
 
 from __future__ import annotations
 
@@ -57,7 +59,7 @@ def measure(env_id: str, path: str, split: int, episodes: int = 5, seed: int = 1
     action = player.policy.action
     outside = (raw < np.asarray(action.low)) | (raw > np.asarray(action.high))
     out = {"steps": len(states), "return": float(np.mean(returns)), "rms": None, "at_clip": None,
-           "outside": float(np.mean(outside)),
+           "outside": float(np.mean(outside)), "l1": float(np.mean(np.abs(x).sum(axis=1))),
            "return_at_mean": float(np.mean(
                _play(env_id, player, late_entries_at_mean, episodes, seed)[2])),
            "return_without_k": None}
@@ -132,14 +134,15 @@ def main(argv: list[str] | None = None) -> None:
     except (ScnError, OSError) as e:
         p.error(str(e))
     sys.stdout.write("| policy file | steps | return | " + " | ".join(PARTS)
-                     + " | raw output outside the bounds | entries from split at the clip"
+                     + " | raw output outside the bounds | L1 norm of the input"
+                     + " | entries from split at the clip"
                      + " | return with K[split:] = 0"
                      + " | return with the entries from split at their mean |\n")
-    sys.stdout.write("| --- " + "| ---: " * (len(PARTS) + 6) + "|\n")
+    sys.stdout.write("| --- " + "| ---: " * (len(PARTS) + 7) + "|\n")
     for path, m in rows:
         cells = [str(m["steps"]), f"{m['return']:.0f}"]
         cells += ["-"] * len(PARTS) if m["rms"] is None else [f"{v:.3f}" for v in m["rms"]]
-        cells.append(f"{100 * m['outside']:.1f}%")
+        cells += [f"{100 * m['outside']:.1f}%", f"{m['l1']:.0f}"]
         cells.append("-" if m["at_clip"] is None else f"{100 * m['at_clip']:.1f}%")
         cells.append("-" if m["return_without_k"] is None else f"{m['return_without_k']:.0f}")
         cells.append(f"{m['return_at_mean']:.0f}")
