@@ -3,12 +3,11 @@ never move.
 
 Usage: python scripts/reward_terms.py POLICY_FILE ENV_ID [--episodes 10] [--seed 100]
 
-Plays ``--episodes`` deterministic episodes (reset seeds ``--seed``, ``--seed + 1``, ...; the action
-clipped to the action space, as in training) of the
-policy file (``scn train``'s ``policy.scn``) and prints the mean episode length and return, the mean
-per-episode sum of every ``info["reward_*"]`` term the env reports (MuJoCo v5: survive, forward,
-ctrl, contact), and how many observation entries were exactly 0 at every step. Policies that read
-the time (the Locomotor Net) are not supported.
+Plays ``--episodes`` deterministic episodes (reset seeds ``--seed``, ``--seed+1``, ...; the action
+clipped to the action space, as in training) of the policy file (``scn train``'s ``policy.scn``) and
+prints the mean episode length and return, the mean per-episode sum of every ``info["reward_*"]``
+term the env reports (MuJoCo v5: survive, forward, ctrl, contact), and how many observation entries
+were exactly 0 at every step. Policies that read the time (the Locomotor Net) are not supported.
 """
 
 from __future__ import annotations

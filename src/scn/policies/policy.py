@@ -216,8 +216,8 @@ class Policy:
 
     def postprocess(self, out, xp=np):
         """Raw output -> env action, with ``xp`` = numpy or jax.numpy: the argmax of the logits,
-        or the output clipped to the box (a Gaussian head's mean too: its env actions are clipped
-        in training, and MuJoCo's control costs are computed on the unclipped action)."""
+        or the output clipped to the box (a Gaussian head's mean too: training clips its env
+        actions, and MuJoCo charges control cost on the action it is sent, clipped or not)."""
         if self.action.kind == "discrete":
             return xp.argmax(out, axis=-1)
         return xp.clip(out, np.asarray(self.action.low, np.float32),
