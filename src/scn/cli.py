@@ -19,7 +19,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields, make_dataclass
+from dataclasses import dataclass, field, fields, make_dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -532,6 +532,8 @@ def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> No
     """``--dry-run``: every planned run with its full trainer config and what the sweep would do
     with it given OUT and the archive (start, resume, skip, busy, refuse), then the evaluations
     (write, after training, skip, blocked) and the counts. Reads, never writes."""
+    from scn.trainers.base import config_record
+
     runs, evals = preview(sweep, out, archive)
     if as_json:
         print(json.dumps({"experiment": sweep.name, "out": out, "archive": archive,
@@ -544,7 +546,7 @@ def print_plan(sweep, out: str, as_json: bool, archive: str | None = None) -> No
     print(f"{sweep.name}: {len(sweep.cells)} runs, {len(sweep.evaluations)} evaluations -> {out} "
           "(dry run: nothing is trained or written)")
     for c, p in zip(sweep.cells, runs, strict=True):
-        settings = " ".join(f"{k}={v}" for k, v in asdict(c.config).items())
+        settings = " ".join(f"{k}={v}" for k, v in config_record(c.config).items())
         print(f"{p.action:<8} {c.run_dir}" + (f"  ({p.detail})" if p.detail else ""))
         print(f"    {c.algo} {c.env_id} {c.policy} seed {c.seed}, {c.total_timesteps} steps, "
               f"backend {c.backend}, checkpoint every {c.checkpoint_every}\n"

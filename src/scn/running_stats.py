@@ -119,16 +119,17 @@ def observe(obs_rms: RunningMeanStd, obs, clip: float, min_var: float = 0.0):
 
 
 def scale_reward(ret_rms: RunningMeanStd, ret, reward, done, gamma: float, clip: float,
-                 epsilon: float = EPSILON):
+                 epsilon: float = EPSILON, reset: bool = True):
     """VecNormalize's reward step for one env step of ``N`` envs.
 
     The running discounted return ``ret [N]`` takes the step's ``reward [N]``, its statistics
     (scalar ``ret_rms``) take ``ret``, the reward is divided by their std and clipped, and
-    ``ret`` restarts at 0 where the episode ended (``done [N]``), as it does in Baselines.
+    ``ret`` restarts at 0 where the episode ended (``done [N]``), as it does in Baselines from
+    ad219e2 (2018-09-06) on; ``reset=False``: it runs on into the next episode, as before.
     Dividing by the std of the discounted return, not of the reward, gives the returns the
     value function learns roughly unit scale. Returns ``(ret_rms, ret, scaled reward)``.
     """
     ret = ret * gamma + reward
     ret_rms = ret_rms.update(ret)
     scaled = _clip(reward / stddev(ret_rms.var, epsilon), clip)
-    return ret_rms, ret * (1.0 - done), scaled
+    return ret_rms, (ret * (1.0 - done) if reset else ret), scaled

@@ -102,6 +102,27 @@ def test_sigkill_then_resume_is_identical(reference_run, tmp_path, scn_cli, sigk
     assert untimed(s_out) == untimed(s_ref)
 
 
+def test_sigkill_then_resume_is_identical_under_the_paper_era_protocol(tmp_path, scn_cli,
+                                                                       sigkill_after_rows):
+    """baselines-2018 carries the running return over episode ends and sends raw actions,
+    which the resumed run replays: still bit for bit."""
+    paper = ("--ppo.protocol", "baselines-2018")
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    res = scn_cli(*train_args(ref, extra=paper))
+    assert res.returncode == 0, res.stderr
+    assert json.loads((ref / "config.json").read_text())["ppo"]["reset_return"] is False
+    sigkill_after_rows([sys.executable, "-m", "scn.cli", *train_args(out, extra=paper)], out,
+                       rows=3)
+    res = scn_cli(*train_args(out, extra=(*paper, "--resume")))
+    assert res.returncode == 0, res.stderr
+    assert (out / "policy.scn").read_bytes() == (ref / "policy.scn").read_bytes()
+    assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()
+    assert progress_rows(out) == progress_rows(ref)
+    # and resuming it under the other protocol is refused
+    res = scn_cli(*train_args(out, extra=("--resume",)))
+    assert res.returncode == 2 and "protocol" in res.stderr
+
+
 def test_existing_directory_is_refused(reference_run, scn_cli):
     before = {p.name: p.stat().st_mtime_ns for p in reference_run.iterdir()}
     res = scn_cli(*train_args(reference_run))

@@ -187,10 +187,12 @@ def test_host_in_place_stats_match_the_immutable_ones(shape, batch):
     assert isinstance(snap.mean, float) == (shape == ())
 
 
+@pytest.mark.parametrize("reset", [True, False])
 @pytest.mark.parametrize("num_envs", [1, 4])
-def test_host_observe_is_running_stats_vecnormalize(num_envs):
+def test_host_observe_is_running_stats_vecnormalize(num_envs, reset):
     """The compiled reward scaling and obs normalisation against their owner, scn.running_stats
-    (scale_reward, observe), over a few hundred steps with episode ends."""
+    (scale_reward, observe), over a few hundred steps with episode ends; the running return
+    restarted at episode ends or not (``reset_return``)."""
     gamma, clip_obs, clip_reward, steps = 0.99, 3.0, 2.0, 300
     policy, _ = policy_and_params("mlp-8")
     rng = np.random.default_rng(7)
@@ -198,7 +200,7 @@ def test_host_observe_is_running_stats_vecnormalize(num_envs):
     obs_stats = HostMeanStd(RunningMeanStd.zeros((OBS,)))
     ret_stats = HostMeanStd(RunningMeanStd(0.0, 1.0, 1e-4))
     ret = np.zeros(num_envs)
-    settings = host_settings(gamma, clip_obs, clip_reward, True, True)
+    settings = host_settings(gamma, clip_obs, clip_reward, True, True, reset_return=reset)
     ref_obs, ref_ret_stats = RunningMeanStd.zeros((OBS,)), RunningMeanStd(0.0, 1.0, 1e-4)
     ref_ret = np.zeros(num_envs)
     for t in range(steps):
@@ -208,8 +210,10 @@ def test_host_observe_is_running_stats_vecnormalize(num_envs):
         host_observe(t, raw, reward, done, r.obs, r.rewards, r.dones, obs_stats.buf,
                      ret_stats.buf, ret, settings)
         ref_ret_stats, ref_ret, scaled = scale_reward(ref_ret_stats, ref_ret, reward, done,
-                                                      gamma, clip_reward)
+                                                      gamma, clip_reward, reset=reset)
         ref_obs, obs_n = observe(ref_obs, raw, clip_obs)
+        if done.any():  # the return of an ended episode restarts at 0, or runs on
+            assert (ret[done] == 0).all() == reset
         np.testing.assert_allclose(r.rewards[t], scaled, rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(r.obs[t + 1], obs_n, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(ret, ref_ret, rtol=1e-12, atol=1e-12)

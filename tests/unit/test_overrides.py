@@ -38,8 +38,10 @@ def test_flags_equal_to_the_class_defaults_still_win(capsys, tmp_path):
 def test_dry_run_text_lists_every_field(capsys):
     main(["experiment", "run", "driving", "--seeds", "1", "--algos", "ppo", "--dry-run"])
     out = capsys.readouterr().out
-    assert "dry run" in out and out.count("ppo: num_envs=256 ") == 4
+    assert "dry run" in out and out.count("ppo: protocol=baselines-2019 num_envs=256 ") == 4
     assert "clip_reward=10.0" in out and "ent_coef=0.03" in out
+    # the parts the protocol decides are shown as they will run, not as None
+    assert out.count("anneal_lr=True") == 4 and "=None" not in out
 
 
 @pytest.mark.parametrize("argv", [
@@ -56,7 +58,7 @@ def test_flags_of_a_trainer_that_does_not_run_are_refused(argv, capsys):
 
 
 def test_given_config_flags_forms():
-    assert given_config_flags(["train", "--ppo.ent-coef=0", "--ppo.no-anneal-lr",
+    assert given_config_flags(["train", "--ppo.ent-coef=0", "--ppo.anneal-lr", "False",
                                "--es.num-workers", "3", "--ppo.learning_rate", "1e-3",
                                "--policy", "x"]) == {
         "ppo": frozenset({"ent_coef", "anneal_lr", "learning_rate"}),

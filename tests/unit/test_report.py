@@ -675,12 +675,11 @@ def test_aggregate_bounds_are_the_pairs_so_an_ablation_cannot_rescale_them(tmp_p
 
 def _with_settings(d, *, drop=(), backend=None, commit="a" * 40, **changes):
     """Give a hand-made run PPO's full default settings, changed / without the keys given."""
-    from dataclasses import asdict
-
+    from scn.trainers.base import config_record
     from scn.trainers.ppo import PPOConfig
 
     cfg = json.loads((d / "config.json").read_text())
-    block = {k: v for k, v in asdict(PPOConfig()).items() if k not in drop}
+    block = {k: v for k, v in config_record(PPOConfig()).items() if k not in drop}
     cfg.update(ppo={**block, **changes}, git_commit=commit)
     if backend:
         cfg["backend"] = backend

@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from scn.running_stats import (
     EPSILON,
@@ -43,26 +44,31 @@ def test_normalize_and_jit():
     np.testing.assert_allclose(updated.count, 15.0)
 
 
-def _reference_reward_scaling(rewards, dones, gamma, clip):
-    """Baselines' VecNormalize reward scaling written out step by step, in float64."""
+def _reference_reward_scaling(rewards, dones, gamma, clip, reset=True):
+    """Baselines' VecNormalize reward scaling written out step by step, in float64; ``reset``:
+    the running return restarts at episode ends (from ad219e2, 2018-09-06; before, it ran on)."""
     ret, stats, out = np.zeros(rewards.shape[1]), RunningMeanStd(0.0, 1.0, 1e-4), []
     for reward, done in zip(rewards, dones, strict=True):
         ret = ret * gamma + reward
         stats = stats.update(ret)
         out.append(np.clip(reward / np.sqrt(stats.var + 1e-8), -clip, clip))
-        ret = np.where(done, 0.0, ret)
+        if reset:
+            ret = np.where(done, 0.0, ret)
     return np.array(out), ret
 
 
-def test_scale_reward_is_vecnormalize_on_numpy_and_under_jit():
+@pytest.mark.parametrize("reset", [True, False])
+def test_scale_reward_is_vecnormalize_on_numpy_and_under_jit(reset):
     rng = np.random.default_rng(4)
     steps, n, gamma, clip = 200, 3, 0.95, 0.5
     rewards = rng.normal(0.5, 3.0, (steps, n))
     dones = rng.random((steps, n)) < 0.05
-    expected, expected_ret = _reference_reward_scaling(rewards, dones, gamma, clip)
+    expected, expected_ret = _reference_reward_scaling(rewards, dones, gamma, clip, reset)
+    if not reset:  # the two differ once an episode has ended
+        assert not np.allclose(expected, _reference_reward_scaling(rewards, dones, gamma, clip)[0])
     stats, ret, got = RunningMeanStd(0.0, 1.0, 1e-4), np.zeros(n), []
     for reward, done in zip(rewards, dones, strict=True):
-        stats, ret, scaled = scale_reward(stats, ret, reward, done, gamma, clip)
+        stats, ret, scaled = scale_reward(stats, ret, reward, done, gamma, clip, reset=reset)
         got.append(scaled)
     np.testing.assert_allclose(np.array(got), expected, rtol=1e-12)
     np.testing.assert_allclose(ret, expected_ret, rtol=1e-12)
@@ -72,7 +78,7 @@ def test_scale_reward_is_vecnormalize_on_numpy_and_under_jit():
     def run(rewards, dones):
         def step(c, x):
             stats, ret = c
-            stats, ret, scaled = scale_reward(stats, ret, x[0], x[1], gamma, clip)
+            stats, ret, scaled = scale_reward(stats, ret, x[0], x[1], gamma, clip, reset=reset)
             return (stats, ret), scaled
         init = (RunningMeanStd(jnp.float32(0.0), jnp.float32(1.0), jnp.float32(1e-4)),
                 jnp.zeros(n))

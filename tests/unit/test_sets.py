@@ -19,7 +19,7 @@ from scn.experiments.sweep import (
 )
 from scn.policies import parse_spec
 from scn.trainers.es import ESConfig
-from scn.trainers.ppo import PPOConfig
+from scn.trainers.ppo import PROTOCOLS, PPOConfig
 
 
 def dims(sweep):
@@ -140,7 +140,8 @@ def test_config_overrides_per_trainer():
     sw = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,),
                          overrides={"ppo": {"num_steps": 64}, "es": {"population": 4}})
     by_algo = {c.algo: c.config for c in sw.cells}
-    assert by_algo["ppo"] == PPOConfig(num_steps=64) and by_algo["es"] == ESConfig(population=4)
+    assert by_algo["ppo"] == PPOConfig(protocol="baselines-2018", num_steps=64)
+    assert by_algo["es"] == ESConfig(population=4)
     # an override equal to the class default still replaces the set's own setting
     drive = sets.driving(seeds=(1,), overrides={"ppo": {"ent_coef": 0.0}})
     assert {c.config.ent_coef for c in drive.cells if c.algo == "ppo"} == {0.0}
@@ -148,6 +149,30 @@ def test_config_overrides_per_trainer():
         sets.driving(seeds=(1,), algos=("ppo",), overrides={"es": {"sigma": 0.2}})
     with pytest.raises(ScnError, match="has no field"):
         sets.ablation(overrides={"ppo": {"no_such_field": 1}})
+
+
+def test_the_paper_sets_run_ppo_as_the_paper_could():
+    """The MuJoCo / Roboschool sets train PPO under ppo2 of early 2018 (constant lr, raw
+    actions, the running return never reset), the later ppo2 one override away; driving and
+    Atari keep their own settings (Atari anneals its lr under either protocol)."""
+    paper = [sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",)),
+             sets.robustness(envs=("Hopper-v5",), seeds=(1,)),
+             sets.ablation(envs=("Hopper-v5",), seeds=(1,)),
+             sets.learned_structure(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",))]
+    for sw in paper:
+        assert {c.config.parts for c in sw.cells} == {PROTOCOLS["baselines-2018"]}
+        assert {c.config.protocol for c in sw.cells} == {"baselines-2018"}
+    later = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",),
+                            overrides={"ppo": {"protocol": "baselines-2019"}})
+    assert {c.config for c in later.cells} == {PPOConfig()}
+    one_part = sets.scn_vs_mlp(envs=("Hopper-v5",), seeds=(1,), algos=("ppo",),
+                               overrides={"ppo": {"anneal_lr": True}})
+    assert {c.config.parts for c in one_part.cells} == {
+        PROTOCOLS["baselines-2018"]._replace(anneal_lr=True)}
+    drive = {c.config for c in sets.driving(seeds=(1,), algos=("ppo",)).cells}
+    assert drive == {sets.DRIVING_PPO} and sets.DRIVING_PPO.protocol == "baselines-2019"
+    atari = sets.atari(seeds=(0,), envs=("PongNoFrameskip-v4",)).cells
+    assert {c.config.parts.anneal_lr for c in atari} == {True}
 
 
 def test_registry_lists_every_set():
@@ -217,12 +242,18 @@ def test_bad_cells_and_evaluations():
 # -- cells as scn train commands ---------------------------------------------------------------
 def test_train_args_parse_back_to_the_cell():
     cfg = PPOConfig(num_steps=64, num_minibatches=2, update_epochs=1, anneal_lr=False,
-                    learning_rate=1e-3)
+                    learning_rate=1e-3, norm_adv=False, protocol="baselines-2018",
+                    clip_actions=True)
     cell = Cell("ppo", "InvertedPendulum-v5", "scn-16", 3, 256, cfg, checkpoint_every=1)
     args = cell.train_args("/tmp/x", resume=True)
-    assert "--ppo.no-anneal-lr" in args and "--ppo.clip-coef" not in args
+    assert "--ppo.no-norm-adv" in args and "--ppo.clip-coef" not in args
+    # a part left to the protocol takes a value, not a flag pair; one left as None is not given
+    assert "--ppo.protocol" in args and "--ppo.reset-return" not in args
+    at = args.index("--ppo.anneal-lr")
+    assert args[at + 1] == "False" and args[args.index("--ppo.clip-actions") + 1] == "True"
     cmd = tyro.cli(train_cmd(), args=args[1:])
     assert cmd.ppo == cfg and cmd.resume and cmd.seed == 3 and cmd.total_timesteps == 256
+    assert (cmd.ppo.anneal_lr, cmd.ppo.clip_actions, cmd.ppo.reset_return) == (False, True, None)
     assert cmd.checkpoint_every == 1 and cmd.out == "/tmp/x" and cmd.policy == "scn-16"
     es = Cell("es", "Hopper-v5", "scn-16", 1, 500, {"population": 4, "ray_address": "auto"})
     cmd = tyro.cli(train_cmd(), args=es.train_args("/tmp/y", resume=False)[1:])

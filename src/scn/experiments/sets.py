@@ -82,6 +82,12 @@ EVAL_EPISODES = 10
 
 # Baselines ppo2's Atari settings, clip range annealed too (scn.trainers.ppo.ATARI_PPO)
 ATARI_PPO = PPO_ATARI_DEFAULTS
+# PPO in the paper's MuJoCo and Roboschool sets: ppo2 as the paper could run it (early 2018:
+# constant learning rate, raw actions to the env, the running return never reset); the later
+# ppo2 is one override away (--ppo.protocol baselines-2019). The driving and Atari sets have
+# their own settings (DRIVING_PPO, ATARI_PPO).
+PAPER_PPO = PPOConfig(protocol="baselines-2018")
+PAPER_BASES: Mapping[str, Any] = MappingProxyType({"ppo": PAPER_PPO})
 
 # ``{algo: {field: value}}``: settings that replace the set's for every run of that trainer
 Overrides = Mapping[str, Mapping[str, Any]] | None
@@ -129,14 +135,15 @@ def grid(algos: Sequence[str], envs: Sequence[str],
 
     ``policies`` is one list for every trainer, or a function of the trainer's name (the
     ablation MLP differs between ES and PPO). Each trainer's config is ``bases[algo]`` (the
-    set's settings; default: the trainer's defaults) with ``overrides[algo]`` applied: an
+    set's settings; default ``PAPER_BASES``, then the trainer's defaults) with
+    ``overrides[algo]`` applied: an
     override always wins, whatever its value. Overrides for a trainer the grid does not run are
     refused.
     """
     policies_of = policies if callable(policies) else (lambda algo: policies)
     if not all(policies_of(algo) for algo in algos):
         raise ScnError("empty grid: no policies")
-    overrides, bases = dict(overrides or {}), dict(bases or {})
+    overrides, bases = dict(overrides or {}), dict(PAPER_BASES if bases is None else bases)
     unused = sorted(set(overrides) - set(algos))
     if unused:
         raise ScnError(f"settings for {', '.join(unused)} were given, but the grid trains with "

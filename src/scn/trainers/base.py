@@ -276,9 +276,17 @@ def trainer_of(cfg: Any) -> Trainer:
     raise ScnError(f"{type(cfg).__name__} is not the config of a registered trainer")
 
 
+def config_record(cfg: Any) -> dict[str, Any]:
+    """A trainer config's fields as ``config.json`` records them. A config class whose fields
+    may defer to another (PPO's ``anneal_lr`` etc. to its ``protocol``) defines ``resolved()``,
+    which writes those out, so that the record says what ran."""
+    resolved = getattr(cfg, "resolved", None)
+    return asdict(resolved() if callable(resolved) else cfg)
+
+
 def config_doc(trainer: Trainer, run: RunSpec, cfg: Any) -> dict[str, Any]:
     """What ``config.json`` holds (before the version keys the run directory adds)."""
-    return {"algo": trainer.name, **asdict(run), trainer.name: asdict(cfg)}
+    return {"algo": trainer.name, **asdict(run), trainer.name: config_record(cfg)}
 
 
 # -- the lifecycle -----------------------------------------------------------------------------

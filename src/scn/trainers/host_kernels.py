@@ -281,15 +281,17 @@ class Rollout(NamedTuple):
 
 
 # host_observe's settings vector
-GAMMA, CLIP_OBS, CLIP_REWARD, NORM_OBS, NORM_REWARD, OBS_MIN_VAR = range(6)
+GAMMA, CLIP_OBS, CLIP_REWARD, NORM_OBS, NORM_REWARD, OBS_MIN_VAR, RESET_RETURN = range(7)
 
 
 def host_settings(gamma: float, clip_obs: float, clip_reward: float, norm_obs: bool,
-                  norm_reward: bool, obs_min_var: float = 0.0) -> np.ndarray:
+                  norm_reward: bool, obs_min_var: float = 0.0,
+                  reset_return: bool = True) -> np.ndarray:
     """``host_observe``'s ``settings``: reward discount and clips, which normalisations run, the
-    observation std's variance floor (0: VecNormalize's ``sqrt(var + 1e-8)``)."""
-    return np.array([gamma, clip_obs, clip_reward, norm_obs, norm_reward, obs_min_var],
-                    np.float64)
+    observation std's variance floor (0: VecNormalize's ``sqrt(var + 1e-8)``), whether the
+    running discounted return restarts at episode ends."""
+    return np.array([gamma, clip_obs, clip_reward, norm_obs, norm_reward, obs_min_var,
+                     reset_return], np.float64)
 
 
 @numba.njit(cache=True)
@@ -336,7 +338,7 @@ def host_observe(t, raw_obs, reward, done, obs, rewards, dones, obs_stats, ret_s
     for k in range(n):
         rewards[t, k] = min(max(reward[k] / std, -clip), clip)
         dones[t, k] = done[k]
-        if done[k]:
+        if done[k] and settings[RESET_RETURN]:
             ret[k] = 0.0
     x, row = raw_obs.reshape((n, -1)), obs[t + 1].reshape((n, -1))
     if settings[NORM_OBS]:

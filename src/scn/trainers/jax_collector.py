@@ -65,6 +65,7 @@ class JaxCollector:
         self.policy, self.cfg, n = policy, cfg, cfg.num_envs
         low, high = np.float32(env.action_low), np.float32(env.action_high)
         clip_obs, clip_r = cfg.clip_obs, cfg.clip_reward
+        parts = cfg.parts  # the protocol's: clip the actions? reset the running return?
 
         def observe_obs(obs_rms, obs):
             if not cfg.norm_obs:
@@ -76,12 +77,14 @@ class JaxCollector:
             key, k_act, k_env = jax.random.split(c.key, 3)
             times = (c.env_state.t * env.dt).astype(jnp.float32)
             action = policy.dist(pi_params, c.obs_n, times).sample(k_act)
+            env_action = jnp.clip(action, low, high) if parts.clip_actions else action
             env_state, obs, reward, done, _ = env.autoreset_step_batch(
-                c.env_state, jnp.clip(action, low, high), jax.random.split(k_env, n))
+                c.env_state, env_action, jax.random.split(k_env, n))
             ep_return, ep_length = c.ep_return + reward, c.ep_length + 1
             ret, ret_rms, scaled = c.ret, c.ret_rms, reward
             if cfg.norm_reward:
-                ret_rms, ret, scaled = scale_reward(ret_rms, ret, reward, done, cfg.gamma, clip_r)
+                ret_rms, ret, scaled = scale_reward(ret_rms, ret, reward, done, cfg.gamma, clip_r,
+                                                    reset=parts.reset_return)
             obs_rms, obs_n = observe_obs(c.obs_rms, obs)
             out = (c.obs_n, times, action, scaled, done.astype(jnp.float32), ep_return, ep_length)
             keep = 1 - done.astype(jnp.int32)

@@ -15,9 +15,9 @@ Atari); both running statistics are part of the checkpointed trainer state.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -55,10 +55,39 @@ from scn.trainers.host_kernels import (
 from scn.trainers.rollout import Batch, Collector
 
 
-@dataclass(frozen=True)
-class PPOConfig:
-    """PPO hyperparameters; defaults are Baselines ppo2's MuJoCo settings."""
+class ProtocolParts(NamedTuple):
+    """The three parts in which Baselines ppo2 changed between the paper and 2019."""
 
+    anneal_lr: bool
+    clip_actions: bool
+    reset_return: bool
+
+
+Protocol = Literal["baselines-2019", "baselines-2018"]
+# The parts each protocol gives anneal_lr, clip_actions and reset_return (openai/baselines):
+# baselines-2018 is ppo2 as the paper (ICML 2018) could run it, from d9b3660 (2018-02-05) to
+# 24fe3d6 (2018-05-21): run_mujoco.py passes lr=3e-4 as a float, which learn() keeps constant;
+# the Runner sends the raw Gaussian sample to env.step; VecNormalize's running return is never
+# reset. baselines-2019 is ppo2 as it became: the lr annealed from 8c2aea2 (2018-08-13), the
+# running return reset at episode ends from ad219e2 (2018-09-06), Box actions clipped by
+# ClipActionsWrapper from 9b68103 (2019-05-08); CleanRL and Stable-Baselines3 do all three.
+PROTOCOLS: dict[str, ProtocolParts] = {
+    "baselines-2018": ProtocolParts(anneal_lr=False, clip_actions=False, reset_return=False),
+    "baselines-2019": ProtocolParts(anneal_lr=True, clip_actions=True, reset_return=True),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class PPOConfig:
+    """PPO hyperparameters; defaults are Baselines ppo2's MuJoCo settings. Two configs are
+    equal when they train alike: a part left to the protocol equals the same part set."""
+
+    protocol: Protocol = "baselines-2019"
+    """Which Baselines ppo2 to follow where it changed after the paper: the default of
+    anneal_lr, clip_actions and reset_return. baselines-2018: as the paper could run it
+    (constant learning rate, raw actions to the env, the running return never reset; the
+    paper's experiment sets use it); baselines-2019: as ppo2, CleanRL and Stable-Baselines3
+    run it later (annealed, clipped, reset). docs/usage.md names the Baselines commits."""
     num_envs: int = 1
     """Parallel envs (Baselines MuJoCo: 1)."""
     num_steps: int = 2048
@@ -69,8 +98,9 @@ class PPOConfig:
     """Epochs over each batch."""
     learning_rate: float = 3e-4
     """Adam step size at the start."""
-    anneal_lr: bool = True
-    """Anneal the step size linearly to 0 over the run."""
+    anneal_lr: bool | None = None
+    """Anneal the step size linearly to 0 over the run (True) or keep it constant (False).
+    None: the protocol's (baselines-2019 anneals, baselines-2018 does not)."""
     gamma: float = 0.99
     """Discount factor."""
     gae_lambda: float = 0.95
@@ -96,6 +126,16 @@ class PPOConfig:
     """Normalise observations with running statistics."""
     norm_reward: bool = True
     """Scale rewards by the running std of the discounted return."""
+    clip_actions: bool | None = None
+    """Clip each Gaussian sample to the action bounds before ``env.step`` (True), or send the
+    raw sample (False): the env then charges its costs on it and clamps it itself (MuJoCo's
+    ctrlrange, the PyBullet robots, the driving simulator). The stored action, its log-prob and
+    what the policy learns from are the raw sample either way. None: the protocol's
+    (baselines-2019 clips, baselines-2018 sends the raw sample)."""
+    reset_return: bool | None = None
+    """Restart reward scaling's running discounted return at 0 where an episode ends (True), or
+    let it run on into the next episode (False). None: the protocol's (baselines-2019 resets,
+    baselines-2018 does not)."""
     clip_obs: float = 10.0
     """Clip normalised observations to +-clip_obs."""
     obs_min_var: float = 0.0
@@ -133,7 +173,35 @@ class PPOConfig:
     def batch_size(self) -> int:
         return self.num_envs * self.num_steps
 
+    @property
+    def parts(self) -> ProtocolParts:
+        """anneal_lr, clip_actions and reset_return as the run uses them: each as set, or the
+        protocol's where it is None. Read these, never the fields."""
+        given = (self.anneal_lr, self.clip_actions, self.reset_return)
+        return ProtocolParts(*(p if g is None else g
+                               for g, p in zip(given, PROTOCOLS[self.protocol], strict=True)))
+
+    def resolved(self) -> PPOConfig:
+        """This config with the protocol's parts written out: what ``config.json`` records."""
+        return replace(self, **self.parts._asdict())
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not PPOConfig:
+            return NotImplemented
+        return astuple(self.resolved()) == astuple(other.resolved())
+
+    def __hash__(self) -> int:
+        return hash(astuple(self.resolved()))
+
     def __post_init__(self):
+        if self.protocol not in PROTOCOLS:
+            raise ScnError(f"PPOConfig.protocol must be one of {', '.join(PROTOCOLS)}, got "
+                           f"{self.protocol!r}")
+        for name in ProtocolParts._fields:
+            value = getattr(self, name)
+            if not (value is None or isinstance(value, bool)):
+                raise ScnError(f"PPOConfig.{name} must be true, false or None (the protocol's), "
+                               f"got {value!r}")
         check_fields(self, at_least_one=("num_envs", "num_steps", "num_minibatches",
                                          "update_epochs"),
                      positive=("learning_rate", "clip_coef", "max_grad_norm", "adam_eps",
@@ -152,11 +220,12 @@ class PPOConfig:
 
 
 # Baselines ppo2's Atari settings (ppo2/run_atari.py of early 2018: 8 envs x 128 steps, 4
-# minibatches x 4 epochs, lr 2.5e-4 and clip range 0.1 both annealed to 0, entropy 0.01); no
-# VecNormalize on Atari. ``scn train`` starts from these on an Atari env.
+# minibatches x 4 epochs, lr 2.5e-4 and clip range 0.1 both annealed to 0 (run_atari.py passes
+# both as functions, so under either protocol), entropy 0.01); no VecNormalize on Atari.
+# ``scn train`` starts from these on an Atari env.
 ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
-                      learning_rate=2.5e-4, clip_coef=0.1, anneal_clip=True, ent_coef=0.01,
-                      norm_obs=False, norm_reward=False)
+                      learning_rate=2.5e-4, anneal_lr=True, clip_coef=0.1, anneal_clip=True,
+                      ent_coef=0.01, norm_obs=False, norm_reward=False)
 
 
 class PPOState(NamedTuple):
@@ -217,13 +286,14 @@ def ppo_loss(params: dict, mb: dict, policy: Policy, critic, cfg: PPOConfig,
 
 
 def make_optimizer(cfg: PPOConfig, num_updates: int) -> optax.GradientTransformation:
-    """Grad-norm clip + Adam with the annealed step size, on the raveled parameter vector:
+    """Grad-norm clip + Adam (step size annealed or constant: ``cfg.parts.anneal_lr``), on the
+    raveled parameter vector:
     ``optax.flatten`` turns ~13 small leaves into one, which makes the update faster at ppo2's sizes
     (``benchmarks/ppo_update_layout.py``)."""
     return optax.flatten(optax.chain(
         optax.clip_by_global_norm(cfg.max_grad_norm),
         optax.adam(linear_schedule(cfg.learning_rate, cfg.update_epochs * cfg.num_minibatches,
-                                   num_updates, cfg.anneal_lr), eps=cfg.adam_eps),
+                                   num_updates, cfg.parts.anneal_lr), eps=cfg.adam_eps),
     ))
 
 
@@ -311,12 +381,14 @@ class HostAgent:
         box = policy.action.kind == "box"
         self.low = np.asarray(policy.action.low if box else (), np.float32)
         self.high = np.asarray(policy.action.high if box else (), np.float32)
+        if not cfg.parts.clip_actions:  # the raw sample goes to the env (baselines-2018)
+            self.low, self.high = np.full_like(self.low, -np.inf), np.full_like(self.high, np.inf)
         self._gaussian = policy.head == "gaussian"
         self._fused = self._gaussian and not policy.spec.cnn  # one host_step call per step
         # frames stay uint8 (a quarter of float32's bytes) where they are not normalised
         self.obs_dtype = np.uint8 if policy.spec.cnn and not cfg.norm_obs else np.float32
         self._settings = host_settings(cfg.gamma, cfg.clip_obs, cfg.clip_reward, cfg.norm_obs,
-                                       cfg.norm_reward, cfg.obs_min_var)
+                                       cfg.norm_reward, cfg.obs_min_var, cfg.parts.reset_return)
 
     @property
     def obs_rms(self) -> RunningMeanStd:
@@ -604,7 +676,7 @@ def iteration_record(cfg: PPOConfig, num_updates: int, iteration: int,
     """What one PPO iteration hands to the lifecycle, from its finished episodes (rollout step,
     return, length), its update's metrics (host values) and its annealed clip range (if any)."""
     metrics = {k: float(v) for k, v in metrics.items()}
-    lr = cfg.learning_rate * ((1 - iteration / num_updates) if cfg.anneal_lr else 1.0)
+    lr = cfg.learning_rate * ((1 - iteration / num_updates) if cfg.parts.anneal_lr else 1.0)
     extra = {} if clip is None else {"clip_coef": clip}
     return Iteration(
         steps=cfg.batch_size,

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 from collections import Counter, defaultdict
-from dataclasses import asdict
 from typing import Any
 
 from scn.errors import ScnError
@@ -27,9 +26,10 @@ def _defaults(algo: str, cache: dict[str, dict | None]) -> dict | None:
     algo no trainer is registered under."""
     if algo not in cache:
         from scn.trainers import get_trainer
+        from scn.trainers.base import config_record
 
         try:
-            cache[algo] = json.loads(json.dumps(asdict(get_trainer(algo).config())))
+            cache[algo] = json.loads(json.dumps(config_record(get_trainer(algo).config())))
         except ScnError:
             cache[algo] = None
     return cache[algo]

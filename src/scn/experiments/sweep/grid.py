@@ -44,14 +44,16 @@ def with_overrides(base: Any, overrides: Mapping[str, Any]) -> Any:
     return replace(base, **overrides)
 
 
+def field_defaults(cfg: Any) -> dict[str, Any]:
+    """Each field of a config class and its default."""
+    return {f.name: f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+            for f in fields(cfg)}
+
+
 def non_default_fields(cfg: Any) -> dict[str, Any]:
     """The fields of a config that differ from its class defaults (the user's overrides)."""
-    out = {}
-    for f in fields(cfg):
-        default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
-        if getattr(cfg, f.name) != default:
-            out[f.name] = getattr(cfg, f.name)
-    return out
+    return {name: getattr(cfg, name) for name, default in field_defaults(cfg).items()
+            if getattr(cfg, name) != default}
 
 
 @dataclass(frozen=True)
@@ -132,9 +134,10 @@ class Cell:
                 "--checkpoint-every", str(self.checkpoint_every), "--no-progress"]
         if resume:
             args.append("--resume")
+        defaults = field_defaults(self.config)
         for name, value in non_default_fields(self.config).items():
             flag = f"--{self.algo}.{name.replace('_', '-')}"
-            if isinstance(value, bool):
+            if isinstance(value, bool) and isinstance(defaults[name], bool):  # a flag pair
                 args.append(flag if value else f"--{self.algo}.no-{name.replace('_', '-')}")
             else:
                 args += [flag, repr(value) if isinstance(value, float) else str(value)]
