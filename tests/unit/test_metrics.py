@@ -169,3 +169,54 @@ def test_rliable_and_numpy_bootstraps_agree():
     assert a.method.startswith("rliable") and b.method.startswith("numpy")
     assert a.low == pytest.approx(b.low, abs=0.1) and a.high == pytest.approx(b.high, abs=0.1)
     assert a == metrics.interval_estimate(scores, metrics.iqm, reps=2000, backend="rliable")
+
+
+def test_curve_average_is_the_mean_of_the_logged_100_episode_means():
+    # episodes end at 10, 20, 30 with returns 1, 2, 3; iterations end at 5 (no episode yet:
+    # left out, as Baselines' safemean's NaN), 15, 25 and 35
+    assert metrics.curve_average([10, 20, 30], [1, 2, 3], [5, 15, 25, 35]) == pytest.approx(
+        (1 + 1.5 + 2) / 3)
+    # the window: the last 2 episodes only
+    assert metrics.curve_average([10, 20, 30], [1, 2, 3], [35], window=2) == pytest.approx(2.5)
+    # every iteration weighs alike where the episode mean weighs every episode alike: 90 short
+    # early episodes of 0, then 10 long ones of 100, one per iteration (a 5-episode window:
+    # 20, 40, 60, 80, then 100 six times)
+    steps = list(range(1, 91)) + [100 * k for k in range(1, 11)]
+    returns = [0.0] * 90 + [100.0] * 10
+    ends = [100 * k for k in range(1, 11)]
+    assert metrics.average_episodic_reward(returns) == pytest.approx(10.0)
+    assert metrics.curve_average(steps, returns, ends, window=5) == pytest.approx(80.0)
+    assert math.isnan(metrics.curve_average([], [], [10]))
+    assert math.isnan(metrics.curve_average([10], [1], []))
+    assert math.isnan(metrics.curve_average([10], [1], [5]))
+
+
+def test_permutation_p_is_exact_over_every_split():
+    # 5 against 5, fully separated: 2 of the C(10, 5) = 252 splits are as extreme
+    assert metrics.permutation_p([1, 2, 3, 4, 5], [6, 7, 8, 9, 10]) == pytest.approx(2 / 252)
+    assert metrics.permutation_p([6, 7, 8, 9, 10], [1, 2, 3, 4, 5]) == pytest.approx(2 / 252)
+    assert metrics.permutation_p([1.0, 2.0], [1.0, 2.0]) == 1.0
+    # {3, 5} vs {2, 2}: the splits' |differences| 2, 1, 1, 1, 1, 2 of which 2 reach 2
+    assert metrics.permutation_p([3, 5], [2, 2]) == pytest.approx(1 / 3)
+    assert math.isnan(metrics.permutation_p([], [1.0]))
+
+
+def test_permutation_p_estimates_when_there_are_too_many_splits(monkeypatch):
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(0.0, 1.0, 8), rng.normal(1.0, 1.0, 8)
+    exact = metrics.permutation_p(x, y)
+    monkeypatch.setattr(metrics, "PERMUTATION_EXACT_MAX", 5000)
+    estimate = metrics.permutation_p(x, y)
+    assert estimate != exact and estimate == pytest.approx(exact, abs=0.02)
+    assert metrics.permutation_p(x, y) == estimate  # a fixed seed
+
+
+def test_difference_interval():
+    low, high = metrics.difference_interval([3.0, 5.0], [2.0, 2.0])
+    assert (low, high) == (1.0, 3.0)  # SCN's resampled means 3, 4, 5; MLP's always 2
+    assert metrics.difference_interval([1.0] * 4, [0.5] * 3) == (0.5, 0.5)
+    low, high = metrics.difference_interval([1, 2, 3, 4, 5], [3, 4, 5, 6, 7])
+    assert low < -2 < high
+    assert metrics.difference_interval([1, 2, 3], [4, 5]) == metrics.difference_interval(
+        [1, 2, 3], [4, 5])
+    assert all(math.isnan(v) for v in metrics.difference_interval([], [1.0]))

@@ -217,6 +217,31 @@ def test_scn_vs_mlp_table(report):
     b = row(rows, env_id="EnvB-v0")
     assert float(b["final_improvement_percent"]) == pytest.approx(100 * (100 - 120) / 120)
     assert b["complete"] == "false" and a["complete"] == "true"
+    # SCN finals 300, 500 against 200, 200: of the 6 splits of the pooled four, 2 give |diff|
+    # >= 200; the bootstrap's SCN means are 300, 400 or 500, so the diff's interval is [100, 300]
+    assert float(a["final_p"]) == pytest.approx(1 / 3)
+    assert (float(a["final_diff_low"]), float(a["final_diff_high"])) == (100.0, 300.0)
+    # the curve average: per 10-episode iteration, the mean of the last <= 100 episodes
+    curves = {}
+    for policy, seeds in (("scn-16", RUNS[("EnvA-v0", "scn-16")]),
+                          ("mlp-64", RUNS[("EnvA-v0", "mlp-64")])):
+        per_seed = []
+        for c, d in seeds.values():
+            eps = [c] * 50 + [d] * 100
+            per_seed.append(np.mean([np.mean(eps[max(0, n - 100):n]) for n in range(10, 151, 10)]))
+        curves[policy] = np.mean(per_seed)
+    assert float(a["curve_scn"]) == pytest.approx(curves["scn-16"])
+    assert float(a["curve_mlp"]) == pytest.approx(curves["mlp-64"]) == pytest.approx(200.0)
+    assert float(a["curve_improvement_percent"]) == pytest.approx(
+        100 * (curves["scn-16"] - 200) / 200)
+    assert 0 < float(a["curve_p"]) <= 1 and 0 < float(a["average_p"]) <= 1
+    text = (out / "report.md").read_text()
+    stats = text[text.index("### Per-task statistics"):text.index("## 3.")]
+    assert "| EnvA-v0 | ppo | best, scn-16 vs mlp-64 | scn-16 vs mlp-64 | 1 2 | 200.0 | " \
+           "[100.0, 300.0] | 0.333 |" in stats
+    training = read_csv(out / "training.csv")
+    assert float(row(training, env_id="EnvA-v0", policy="scn-16")["curve_mean"]) == \
+        pytest.approx(curves["scn-16"])
 
 
 def test_learning_curves(report):

@@ -3,11 +3,21 @@
 Per run (Section 5 of the paper):
 
 * ``average_episodic_reward``: mean return over every training episode (sample efficiency);
-* ``final_reward``: mean return of the last 100 training episodes.
+* ``final_reward``: mean return of the last 100 training episodes;
+* ``curve_average``: mean over the run's iterations of the 100-episode moving average, the
+  curve Baselines logs (``eprewmean``) and the paper's "average reward" (an average over the
+  learning curve); it weights every iteration alike, where ``average_episodic_reward`` weights
+  every episode alike (a run's many short early episodes count more there).
 
 Across seeds, ``mean_std`` gives the mean and the sample standard deviation (``ddof=1``; NaN for
 one seed). Between policies, ``improvement_percent`` is the paper's "% improvement", and
 ``percent_of`` its "SCN-L achieves 68% of the Linear policy".
+
+Per task, SCN against MLP over seeds (``difference_interval``, ``permutation_p``): the
+difference of the two means with a bootstrap 95% percentile interval (each side's seeds
+resampled on their own) and the exact two-sided permutation p-value of that difference (every
+split of the pooled seeds into two groups of the original sizes). Five seeds a side give at best
+p = 2/252 = 0.008.
 
 Learning curves (``learning_curve``, ``curve_band``): each seed's episodes are binned by the env
 step at which they ended on a grid shared by all seeds; the band across seeds is +- one sample
@@ -51,6 +61,26 @@ def average_episodic_reward(returns: Sequence[float]) -> float:
     """Mean return over every episode of the run; NaN for none."""
     r = np.asarray(returns, dtype=float)
     return float(r.mean()) if r.size else float("nan")
+
+
+def curve_average(steps: Sequence[float], returns: Sequence[float],
+                  iteration_ends: Sequence[float], window: int = FINAL_EPISODES) -> float:
+    """Mean over iterations of the mean return of the last ``window`` episodes that had ended by
+    the iteration's end (env step ``iteration_ends[k]``; ``steps``: the env step each episode
+    ended at), as Baselines logs ``eprewmean`` once per update. Iterations before the first
+    episode ended have no value and are left out (Baselines' ``safemean`` gives NaN there). NaN
+    without episodes or iterations."""
+    steps, r = np.asarray(steps, dtype=float), np.asarray(returns, dtype=float)
+    ends = np.asarray(iteration_ends, dtype=float)
+    if not r.size or not ends.size:
+        return float("nan")
+    cum = np.concatenate([[0.0], np.cumsum(r)])
+    done = np.searchsorted(steps, ends, side="right")  # episodes ended by each iteration's end
+    done = done[done > 0]
+    if not done.size:
+        return float("nan")
+    first = np.maximum(done - window, 0)
+    return float(((cum[done] - cum[first]) / (done - first)).mean())
 
 
 # -- between policies --------------------------------------------------------------------------
@@ -188,6 +218,49 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     dx = x[:, None, :] - y[None, :, :]  # [runs_x, runs_y, envs]
     per_env = ((dx > 0).sum(axis=(0, 1)) + 0.5 * (dx == 0).sum(axis=(0, 1))) / dx[..., 0].size
     return float(per_env.mean())
+
+
+PERMUTATION_EXACT_MAX = 200_000  # splits enumerated; more: a fixed-seed Monte Carlo estimate
+
+
+def permutation_p(x: Sequence[float], y: Sequence[float], seed: int = BOOTSTRAP_SEED) -> float:
+    """Two-sided permutation p-value of ``mean(x) - mean(y)``: the share of the splits of the
+    pooled values into groups of ``len(x)`` and ``len(y)`` whose difference is at least as large
+    in absolute value (the observed split included). Exact (every split) up to
+    ``PERMUTATION_EXACT_MAX`` splits, else estimated from as many random ones; NaN when a side
+    is empty."""
+    from itertools import combinations
+    from math import comb
+
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if not x.size or not y.size:
+        return float("nan")
+    pooled, n = np.concatenate([x, y]), x.size
+    total = pooled.sum()
+    if comb(pooled.size, n) <= PERMUTATION_EXACT_MAX:
+        sums = np.array([pooled[list(c)].sum() for c in combinations(range(pooled.size), n)])
+    else:
+        rng = np.random.default_rng(seed)
+        sums = np.array([pooled[rng.permutation(pooled.size)[:n]].sum()
+                         for _ in range(PERMUTATION_EXACT_MAX)])
+    diffs = sums / n - (total - sums) / y.size
+    observed = abs(x.mean() - y.mean())
+    return float((np.abs(diffs) >= observed - 1e-12 * max(1.0, observed)).mean())
+
+
+def difference_interval(x: Sequence[float], y: Sequence[float], reps: int = BOOTSTRAP_REPS,
+                        seed: int = BOOTSTRAP_SEED, size: float = 0.95) -> tuple[float, float]:
+    """Bootstrap percentile interval of ``mean(x) - mean(y)``, each side resampled with
+    replacement on its own ``reps`` times; NaNs when a side is empty."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if not x.size or not y.size:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    diffs = (x[rng.integers(x.size, size=(reps, x.size))].mean(1)
+             - y[rng.integers(y.size, size=(reps, y.size))].mean(1))
+    tail = 100 * (1 - size) / 2
+    low, high = np.percentile(diffs, [tail, 100 - tail])
+    return float(low), float(high)
 
 
 class Interval(NamedTuple):

@@ -7,6 +7,7 @@ with the reason, and the manifest (``sweep.json``) says what was expected but is
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -50,6 +51,8 @@ class Run:
     final_value: float | None = None  # the final reward when measured apart (ES's theta_eval)
     view_of: str | None = None  # the algo of the run this is a view of (``theta_view``)
     config: dict[str, Any] = field(default_factory=dict)  # its config.json
+    iteration_ends: np.ndarray = field(default_factory=lambda: np.empty(0))  # [iterations]
+    """The env step at the end of each logged iteration (``progress.csv``)."""
 
     @property
     def key(self) -> Key:
@@ -64,6 +67,11 @@ class Run:
     @property
     def average(self) -> float:
         return metrics.average_episodic_reward(self.returns)
+
+    @property
+    def curve_average(self) -> float:
+        """The mean over iterations of the 100-episode moving average (``metrics``)."""
+        return metrics.curve_average(self.steps, self.returns, self.iteration_ends)
 
 
 @dataclass
@@ -173,6 +181,15 @@ def _reached(d: Path, summary: dict[str, Any] | None, status: str, steps: np.nda
     return progress if progress is not None else last_episode
 
 
+def _iteration_ends(d: Path) -> np.ndarray:
+    """``progress.csv``'s env steps per iteration; empty when it is missing or unreadable (the
+    curve average is then NaN: a report is still written)."""
+    try:
+        return np.array([float(row["timesteps"]) for row in rundir.read_progress(d)])
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, csv.Error):
+        return np.empty(0)
+
+
 def _load_run(d: Path, root: Path) -> Run:
     """Read one run directory; raises ValueError with the reason it must be skipped."""
     cfg, (env_id, algo, policy, seed, total) = _read_config(d)
@@ -182,7 +199,8 @@ def _load_run(d: Path, root: Path) -> Run:
         raise ValueError(f"finished ({rundir.SUMMARY}) but has no {rundir.EPISODES}")
     steps, rets = _read_episodes(d, tolerate_torn_tail=summary is None)
     return Run(_rel(d, root), env_id, algo, policy, seed, total, status,
-               _reached(d, summary, status, steps), steps, rets, reason, config=cfg)
+               _reached(d, summary, status, steps), steps, rets, reason, config=cfg,
+               iteration_ends=_iteration_ends(d))
 
 
 def theta_view(run: Run, root: Path) -> Run | None:
@@ -212,7 +230,7 @@ def theta_view(run: Run, root: Path) -> Run | None:
     steps, rets = (np.asarray(x, np.float64) for x in zip(*points, strict=True))
     return Run(run.rel, run.env_id, run.algo + THETA, run.policy, run.seed, run.total_timesteps,
                run.status, run.timesteps, steps, rets, run.reason, final, view_of=run.algo,
-               config=run.config)
+               config=run.config, iteration_ends=steps)
 
 
 def _add_theta_views(inv: Inventory, root: Path) -> None:

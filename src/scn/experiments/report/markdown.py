@@ -76,16 +76,20 @@ def _seeds_cell(row: TrainingRow) -> str:
 def section_training(rows: list[TrainingRow]) -> str:
     body = _md_table(
         ["env", "algo", "policy", "seeds", "timesteps run", "final reward", "average reward",
-         "params", "% of MLP-64"],
+         "curve average", "params", "% of MLP-64"],
         [(r.env_id, r.algo, r.policy, _seeds_cell(r),
           span([v for v in (r.timesteps_min, r.timesteps_max) if v is not None]) or "-",
           _pm(r.final_mean, r.final_std), _pm(r.average_mean, r.average_std),
-          "n/a" if r.params is None else f"{r.params:,}",
+          _pm(r.curve_mean, r.curve_std), "n/a" if r.params is None else f"{r.params:,}",
           _num(r.size_vs_mlp64_percent)) for r in rows])
     text = ("## 1. Training results\n\nFinished runs only: mean ± sample std over seeds of the "
-            "final reward (mean return of the last 100 training episodes) and the average "
-            "episodic reward (mean over all training episodes). *timesteps run* is the env-step "
-            "budget the finished runs actually ran. *params*: policy network parameters "
+            "final reward (mean return of the last 100 training episodes), the average "
+            "episodic reward (mean over all training episodes) and the curve average (mean "
+            "over the run's iterations of the mean return of the last 100 episodes, the curve "
+            "Baselines logs: the paper's \"average reward\" is an average over its learning "
+            "curve, so Table 1's average column compares with this one; the average episodic "
+            "reward weights a run's many short early episodes more). *timesteps run* is the "
+            "env-step budget the finished runs actually ran. *params*: policy network parameters "
             "(Gaussian log-std excluded). Table: `training.csv`.\n\n"
             + (ES_METRICS if any(r.algo.endswith(THETA) for r in rows) else "") + body)
     if any(not r.complete for r in rows):
@@ -171,6 +175,37 @@ def _improvement_summary(rows: list[ScnVsMlpRow]) -> list[str]:
     return lines
 
 
+def _ci(low: float, high: float) -> str:
+    return f"[{_num(low)}, {_num(high)}]"
+
+
+def _p(p: float) -> str:
+    if not math.isfinite(p):
+        return "-"
+    return f"**{p:.3f}**" if p < 0.05 else f"{p:.3f}"
+
+
+def _stats_cells(r: ScnVsMlpRow) -> tuple:
+    return (r.env_id, r.algo, r.comparison, f"{r.scn_policy} vs {r.mlp_policy}", r.seed_ids,
+            _num(r.final_scn - r.final_mlp), _ci(r.final_diff_low, r.final_diff_high),
+            _p(r.final_p), _num(r.average_scn - r.average_mlp),
+            _ci(r.average_diff_low, r.average_diff_high), _p(r.average_p), _num(r.curve_scn),
+            _num(r.curve_mlp), _num(r.curve_improvement_percent),
+            _ci(r.curve_diff_low, r.curve_diff_high), _p(r.curve_p))
+
+
+STATISTICS = (
+    "\n\n### Per-task statistics\n\nFor each row above: the difference SCN - MLP of the "
+    "seed means, its 95% bootstrap percentile interval (each side's seeds resampled on their "
+    "own, 2,000 times, fixed seed) and the exact two-sided permutation p-value (every split "
+    "of the pooled seeds into two groups of the same sizes; five seeds a side give at best "
+    "p = 0.008; p < 0.05 in bold), for the final reward, the average episodic reward and the "
+    "curve average (the paper's average reward), with the curve averages and their % "
+    "improvement. A *best* row chose its sizes by the final reward on these seeds, which "
+    "the test does not correct for. With five seeds a side a difference can be real and not "
+    "reach p < 0.05; p says how often seed noise alone gives a gap this large.\n\n")
+
+
 def section_scn_vs_mlp(rows: list[ScnVsMlpRow]) -> str:
     text = ("## 2. SCN vs MLP\n\nPer env and algo, the best scn-* and the best mlp-* (by mean "
             "final reward over the sizes scn-W / mlp-W run, not an ablation's mlp1-16) and, "
@@ -181,7 +216,11 @@ def section_scn_vs_mlp(rows: list[ScnVsMlpRow]) -> str:
     text += _md_table(["task", "env", "algo", "comparison", "SCN vs MLP", "seeds", "final SCN",
                        "final MLP", "final %", "average SCN", "average MLP", "average %"],
                       [_vs_cells(r) for r in rows])
-    return text + "\n\n" + "\n".join(_improvement_summary(rows))
+    text += "\n\n" + "\n".join(_improvement_summary(rows)) + STATISTICS
+    return text + _md_table(["env", "algo", "comparison", "SCN vs MLP", "seeds", "final diff",
+                             "95% CI", "p", "average diff", "95% CI", "p", "curve avg SCN",
+                             "curve avg MLP", "curve %", "95% CI", "p"],
+                            [_stats_cells(r) for r in rows])
 
 
 # -- sections 3 to 5 ----------------------------------------------------------------------------

@@ -37,6 +37,8 @@ class TrainingRow:
     average_std: float
     params: int | None
     size_vs_mlp64_percent: float | None
+    curve_mean: float = math.nan  # the curve average (``metrics.curve_average``)
+    curve_std: float = math.nan
 
     @property
     def key(self) -> tuple[str, str, str]:
@@ -80,6 +82,19 @@ class ScnVsMlpRow:
     average_mlp: float
     average_improvement_percent: float
     complete: bool
+    # per metric: SCN - MLP's bootstrap 95% interval and exact permutation p over the seeds
+    final_diff_low: float = math.nan
+    final_diff_high: float = math.nan
+    final_p: float = math.nan
+    average_diff_low: float = math.nan
+    average_diff_high: float = math.nan
+    average_p: float = math.nan
+    curve_scn: float = math.nan  # the curve average (``metrics.curve_average``)
+    curve_mlp: float = math.nan
+    curve_improvement_percent: float = math.nan
+    curve_diff_low: float = math.nan
+    curve_diff_high: float = math.nan
+    curve_p: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ def _training_row(key: Key, runs: list[Run], expected: int | None, missing: int,
     done = [r for r in runs if r.status == "finished"]
     fin = metrics.mean_std([r.final for r in done])
     avg = metrics.mean_std([r.average for r in done])
+    curve = metrics.mean_std([r.curve_average for r in done])
     n_params = params.get(key)
     base = params.get((env_id, algo, prefix(policy) + "mlp-64"))
     return TrainingRow(
@@ -60,7 +61,8 @@ def _training_row(key: Key, runs: list[Run], expected: int | None, missing: int,
         total_timesteps=span([r.total_timesteps for r in runs if r.total_timesteps]),
         final_mean=fin.mean, final_std=fin.std, average_mean=avg.mean, average_std=avg.std,
         params=n_params,
-        size_vs_mlp64_percent=100.0 * n_params / base if n_params and base else None)
+        size_vs_mlp64_percent=100.0 * n_params / base if n_params and base else None,
+        curve_mean=curve.mean, curve_std=curve.std)
 
 
 def training_rows(inv: Inventory, params: dict[Key, int | None]) -> list[TrainingRow]:
@@ -110,6 +112,21 @@ def _pairs(rows: list[TrainingRow], runs: dict[str, list[Run]], trunk: str,
     return [pair for pair in pairs if pair[3]]
 
 
+def _statistics(runs: dict[str, list[Run]], scn: str, mlp: str, seeds: set[int]
+                ) -> dict[str, float]:
+    """Per metric (final, average, curve average), SCN - MLP's bootstrap interval and exact
+    permutation p over ``seeds`` (``metrics.difference_interval``, ``permutation_p``), and the
+    curve averages themselves."""
+    out: dict[str, float] = {}
+    for value, name in (("final", "final"), ("average", "average"), ("curve_average", "curve")):
+        x, y = ([getattr(r, value) for r in runs[p] if r.seed in seeds] for p in (scn, mlp))
+        out[f"{name}_diff_low"], out[f"{name}_diff_high"] = metrics.difference_interval(x, y)
+        out[f"{name}_p"] = metrics.permutation_p(x, y)
+    cs, cm = (_mean_on(runs[p], seeds, "curve_average") for p in (scn, mlp))
+    return {**out, "curve_scn": cs, "curve_mlp": cm,
+            "curve_improvement_percent": metrics.improvement_percent(cs, cm)}
+
+
 def _vs_row(env_id: str, algo: str, comparison: str, scn: str, mlp: str, seeds: set[int],
             runs: dict[str, list[Run]], complete: bool) -> ScnVsMlpRow:
     fs, fm, a_s, a_m = (_mean_on(runs[p], seeds, value) for value in ("final", "average")
@@ -119,7 +136,8 @@ def _vs_row(env_id: str, algo: str, comparison: str, scn: str, mlp: str, seeds: 
         seed_ids=" ".join(map(str, sorted(seeds))), final_scn=fs, final_mlp=fm,
         final_improvement_percent=metrics.improvement_percent(fs, fm),
         average_scn=a_s, average_mlp=a_m,
-        average_improvement_percent=metrics.improvement_percent(a_s, a_m), complete=complete)
+        average_improvement_percent=metrics.improvement_percent(a_s, a_m), complete=complete,
+        **_statistics(runs, scn, mlp, seeds))
 
 
 def _finished_by_key(runs: Iterable[Run]) -> dict[Key, list[Run]]:
