@@ -302,6 +302,13 @@ def train_os_error(e: OSError, out: Path, existed: bool) -> str:
     return f"cannot create the run directory {out}: {what}; {advice}, then rerun"
 
 
+def default_references(name: str) -> list[Path]:
+    """A set's committed archives: ``results/NAME``, then its variants ``results/NAME-*`` (e.g.
+    ``results/scn-vs-mlp-ppo2018``, the set's PPO under the other protocol)."""
+    results = Path("results")
+    return [results / name, *sorted(p for p in results.glob(f"{name}-*") if p.is_dir())]
+
+
 def check_budgets(cells: Sequence[Any]) -> None:
     """Refuse, before a sweep writes anything, a run whose budget is less than one batch of its
     trainer (a config with a ``batch_size``, such as PPO's, runs whole batches)."""
@@ -740,8 +747,9 @@ class ExperimentRunOptions:
     archive: str | None = None
     """A results archive (scn archive): skip the cells it holds finished with these settings."""
     reference: str | None = None
-    """A results archive whose runs of the same cells the report shows apart, labelled
-    (default: the committed archive results/NAME, when the working directory has it)."""
+    """A results archive whose runs of the same cells and settings the report shows apart,
+    labelled (default: of the committed archives results/NAME and results/NAME-* in the working
+    directory, the one with the most such cells)."""
 
     def run(self, given: Mapping[str, frozenset[str]]) -> None:
         from scn.experiments.sets import check_envs, get_set
@@ -766,7 +774,8 @@ class ExperimentRunOptions:
             if _report_available():
                 from scn.experiments.report import write_report
 
-                reference = Path(self.reference or f"results/{self.name}")
+                reference = ([Path(self.reference)] if self.reference else
+                             default_references(self.name))
                 try:
                     path = write_report(Path(out), Path(out) / "report", reference=reference)
                     print(f"report: {path}")

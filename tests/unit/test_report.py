@@ -530,6 +530,27 @@ def test_reference_archive_is_shown_apart_for_the_same_cells_only(tmp_path):
     assert "1b. Reference" not in plain.read_text()
 
 
+def test_reference_archive_must_have_the_same_settings_and_the_best_of_several_is_picked(
+        tmp_path):
+    """A PPO run under baselines-2018 takes its reference from an archive of baselines-2018 runs,
+    not from one of the same cells under the default protocol; of several archives the one with
+    the most such cells is shown."""
+    runs, later, paper = tmp_path / "runs", tmp_path / "later", tmp_path / "paper"
+    _with_settings(write_run(runs, "EnvA-v0", "scn-16", 1, [1.0] * 20),
+                   protocol="baselines-2018", anneal_lr=False, clip_actions=False,
+                   reset_return=False)
+    _with_settings(write_run(later, "EnvA-v0", "scn-16", 1, [100.0] * 120))
+    _with_settings(write_run(paper, "EnvA-v0", "scn-16", 1, [300.0] * 120),
+                   protocol="baselines-2018", anneal_lr=False, clip_actions=False,
+                   reset_return=False)
+    out = tmp_path / "out"
+    text = write_report(runs, out, reps=50, reference=later).read_text()
+    assert "1b. Reference" not in text  # other settings: no reference
+    text = write_report(runs, out, reps=50, reference=[later, paper]).read_text()
+    assert f"results archive `{paper}`" in text
+    assert [float(r["final_mean"]) for r in read_csv(out / "reference.csv")] == [300.0]
+
+
 def test_task_names_are_the_papers():
     from scn.envs.pybullet import PAPER_NAMES
     from scn.experiments.report.labels import task_name

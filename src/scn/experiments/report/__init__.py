@@ -20,7 +20,7 @@ the sections together.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -208,18 +208,34 @@ def _nothing_to_report(inv: Inventory, runs_dir: Path) -> str:
             + ": give the runs directory of a sweep or an experiment set (e.g. runs/scn-vs-mlp)")
 
 
-def reference_rows(reference: Path | None, keys: set) -> list[TrainingRow]:
-    """The training rows of a results archive for the keys (env, algo, policy) given."""
+def reference_rows(reference: Path | None, runs: list[Run]) -> list[TrainingRow]:
+    """The training rows of a results archive for the cells of the finished ``runs``, from its
+    runs trained with the same settings (``settings.differences``: a PPO run of one protocol
+    is no reference for a run of the other)."""
     if reference is None or not Path(reference).is_dir():
         return []
+    cache: dict[str, dict | None] = {}
+    wanted = {(r.key, settings.differences(r.config, cache)) for r in runs
+              if r.status == "finished"}
     ref = load_inventory(Path(reference))
-    return [r for r in training_rows(ref, {}) if r.key in keys
-            and r.seeds > 0]
+    ref.runs = [r for r in ref.runs if (r.key, settings.differences(r.config, cache)) in wanted]
+    return [r for r in training_rows(ref, {}) if r.seeds > 0]
+
+
+def pick_reference(candidates: Sequence[Path], runs: list[Run]) -> Path | None:
+    """The archive among ``candidates`` with the most reference rows for ``runs`` (the first on
+    a tie); None when none has any."""
+    best, most = None, 0
+    for c in candidates:
+        n = len(reference_rows(c, runs))
+        if n > most:
+            best, most = c, n
+    return best
 
 
 def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
                  seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False,
-                 reference: Path | None = None,
+                 reference: Path | Sequence[Path] | None = None,
                  atari_tolerance: float = atari.DEFAULT_TOLERANCE) -> Path:
     """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
 
@@ -232,8 +248,9 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
         require_runs: refuse a runs directory with no run and no evaluation in it (writing
             nothing) instead of reporting zero runs.
         reference: a results archive (``scn archive``): its finished runs of the same cells
-            are shown in a section of their own, labelled as such (e.g. the paper-budget
-            numbers beside a quick run's).
+            and settings are shown in a section of their own, labelled as such (e.g. the
+            paper-budget numbers beside a quick run's); several: the one with the most such
+            cells (``pick_reference``).
         atari_tolerance: Table 3's similarity rule: SCN-8 wins a game when it scores at least
             MLP-512 minus this fraction of the game's human - random gap
             (``scn.experiments.report.atari``).
@@ -257,9 +274,10 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
                               + [k[2] for k in keys])
     cells = settings.settings_rows(inv.runs)
     inv.notes.extend(settings.mixed_notes(cells))
+    if reference is not None and not isinstance(reference, str | Path):
+        reference = pick_reference([Path(c) for c in reference], inv.runs)
     data = _Data(inv, training_rows(inv, params), reps, seed,
-                 reference_rows(reference, {r.key for r in inv.finished()}), reference,
-                 cells, atari_tolerance)
+                 reference_rows(reference, inv.runs), reference, cells, atari_tolerance)
     texts = [markdown.header(inv, runs_dir)]
     for build in _SECTIONS:
         section = build(data)

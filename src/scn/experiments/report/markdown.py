@@ -135,8 +135,9 @@ def section_reference(rows: list[TrainingRow], where: Path | None) -> str:
           span([v for v in (r.timesteps_min, r.timesteps_max) if v is not None]) or "-",
           _pm(r.final_mean, r.final_std), _pm(r.average_mean, r.average_std)) for r in rows])
     return (f"## 1b. Reference: the same cells in the results archive `{where}`\n\n"
-            "**Not this run's numbers**: finished runs of the same env, algo and policy from "
-            "the committed results archive (`scn archive`), at the budget and seeds listed, "
+            "**Not this run's numbers**: finished runs of the same env, algo, policy and "
+            "settings from the committed results archive (`scn archive`), at the budget and "
+            "seeds listed, "
             "for comparison with the runs above (a shorter budget ends lower). Table: "
             "`reference.csv`.\n\n" + body)
 
