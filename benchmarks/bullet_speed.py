@@ -2,12 +2,17 @@
 steps/s on HopperBulletEnv-v0 and scn/AtlasForwardWalkBulletEnv-v0 as a fraction of them.
 
 Run: .venv/bin/python benchmarks/bullet_speed.py [--ppo-iterations 6] [--es-steps 30000]
-(the Atlas env needs ``scn assets fetch roboschool`` first). Everything runs in this one process,
+[--bare-seconds 8] [--rounds 8] [--bare-only] (the Atlas env needs ``scn assets fetch
+roboschool`` first). Everything runs in this one process,
 one after the other. Each rate is given twice: per wall-clock second, and per CPU second of this
 process (``time.process_time``, all its threads), which a machine shared with other work
 disturbs far less; the ratios are of like with like:
 
-* bare: ``make_env(id).step`` with uniform random actions, resets included (the ceiling);
+* bare: ``make_env(id).step`` with uniform random actions, resets included (the ceiling), for
+  the batched robots (``id``, the default, ``scn.envs.pybullet.batched``) and the per-joint ones
+  they replaced (``id@batched=False``), in alternating turns on the same actions, with the new
+  to old ratio; and the old step's share of physics (``stepSimulation``), whose inverse bounds
+  what any change to the robots' Python side can gain;
 * creation: ``make_env(id)`` plus the first ``reset`` (the physics client's connection and the
   robot's loading), median of 5; what an ES worker pays per env it builds;
 * PPO: MLP-64 with Baselines ppo2's defaults (1 env, 2048-step iterations), steady state (the
@@ -41,6 +46,8 @@ from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig
 
 TRAINED = ("HopperBulletEnv-v0", ATLAS_ID)
+TARGETS = {ATLAS_ID: 1.8}
+"""Issue 48's speed-up targets of the batched robots (CPU-second rates); 1.3x elsewhere."""
 
 
 class Clock:
@@ -55,22 +62,78 @@ class Clock:
                 steps / (time.process_time() - self.cpu))
 
 
+class BareLoop:
+    """One env stepped with uniform random actions, resets included, for as many CPU seconds
+    as asked at a time; adds up its steps and seconds."""
+
+    def __init__(self, env_id: str):
+        self.env = make_env(env_id)
+        self.env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        self.actions = rng.uniform(-1, 1, (100_000, *self.env.action_space.shape)).astype(
+            np.float32)
+        self.steps, self.wall, self.cpu = 0, 0.0, 0.0
+
+    def run(self, seconds: float) -> BareLoop:
+        steps, clock = 0, Clock()
+        while time.process_time() - clock.cpu < seconds:
+            start = (self.steps + steps) % 99_000
+            for a in self.actions[start:start + 500]:
+                _, _, terminated, truncated, _ = self.env.step(a)
+                if terminated or truncated:
+                    self.env.reset()
+            steps += 500
+        self.steps += steps
+        self.wall += time.perf_counter() - clock.wall
+        self.cpu += time.process_time() - clock.cpu
+        return self
+
+    def rates(self) -> tuple[float, float]:
+        """(wall, CPU) steps/s over every run so far."""
+        return self.steps / self.wall, self.steps / self.cpu
+
+    def close(self) -> None:
+        self.env.close()
+
+
 def bare(env_id: str, seconds: float = 3.0) -> tuple[float, float]:
     """(wall, CPU) steps/s of random actions with resets, over about ``seconds`` of CPU."""
-    env = make_env(env_id)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, (100_000, *env.action_space.shape)).astype(np.float32)
-    steps, clock = 0, Clock()
-    while time.process_time() - clock.cpu < seconds:
-        for a in actions[steps % 99_000:steps % 99_000 + 500]:
-            _, _, terminated, truncated, _ = env.step(a)
-            if terminated or truncated:
-                env.reset()
-        steps += 500
-    rates = clock.rates(steps)
-    env.close()
-    return rates
+    loop = BareLoop(env_id).run(seconds)
+    loop.close()
+    return loop.rates()
+
+
+def physics_share(env_id: str, seconds: float) -> float:
+    """Fraction of a bare env's CPU time spent in the physics (the scene's ``global_step``,
+    PyBullet's ``stepSimulation``): what no change of the robot's Python side can remove. Timed
+    in a run of its own, so that the timer's calls stay out of the old/new rates."""
+    loop = BareLoop(env_id)
+    scene, physics = loop.env.unwrapped.scene, [0.0]
+    step = scene.global_step
+
+    def timed():
+        start = time.process_time()
+        step()
+        physics[0] += time.process_time() - start
+
+    scene.global_step = timed
+    loop.run(seconds)
+    loop.close()
+    return physics[0] / loop.cpu
+
+
+def old_and_new(env_id: str, seconds: float, rounds: int) -> tuple[tuple[float, float], ...]:
+    """(wall, CPU) bare rates of the package's per-joint robot (``ID@batched=False``, for Atlas
+    our robot on the same per-joint calls) and of the batched one (``ID``, the default), each
+    stepped for ``seconds`` of CPU in all, in ``rounds`` alternating turns (same actions), so
+    that a change in the machine's load falls on both."""
+    old, new = BareLoop(f"{env_id}@batched=False"), BareLoop(env_id)
+    for _ in range(rounds):
+        old.run(seconds / rounds)
+        new.run(seconds / rounds)
+    old.close()
+    new.close()
+    return old.rates(), new.rates()
 
 
 def creation_ms(env_id: str, repeats: int = 5) -> tuple[float, float]:
@@ -183,16 +246,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--ppo-iterations", type=int, default=6)
     parser.add_argument("--es-steps", type=int, default=30_000)
+    parser.add_argument("--bare-seconds", type=float, default=8.0,
+                        help="CPU seconds of each bare env in the old/new table")
+    parser.add_argument("--rounds", type=int, default=8, help="alternating turns of old and new")
+    parser.add_argument("--bare-only", action="store_true", help="the old/new table alone")
     args = parser.parse_args()
     with open("/proc/cpuinfo") as f:
         cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
     print(f"machine: {cpu}, {len(os.sched_getaffinity(0))} core(s) available, load average "
           f"{os.getloadavg()[0]:.1f} at the start; rates are steps/s per wall / per CPU second")
-    print(f"{'env':34s} {'bare wall / CPU':>15s} {'make_env ms':>12s} {'+ 1st reset ms':>15s}")
+    print("bare env: old = the per-joint robot (ID@batched=False), new = the batched one (ID); "
+          "physics = the old step's CPU share in stepSimulation, ceiling = 1 / that share")
+    print(f"{'env':34s} {'old wall / CPU':>15s} {'new wall / CPU':>15s} {'new/old CPU':>11s} "
+          f"{'target':>6s} {'physics':>7s} {'ceiling':>7s} {'make_env ms':>12s} "
+          f"{'+ 1st reset ms':>15s}")
     for env_id in ROBOSCHOOL_IDS:
-        rate = bare(env_id)
+        old, new = old_and_new(env_id, args.bare_seconds, args.rounds)
+        share = physics_share(f"{env_id}@batched=False", args.bare_seconds / 4)
         made, ready = creation_ms(env_id)
-        print(f"{env_id:34s} {fmt(rate):>15s} {made:12.1f} {ready:15.1f}")
+        print(f"{env_id:34s} {fmt(old):>15s} {fmt(new):>15s} {new[1] / old[1]:10.2f}x "
+              f"{TARGETS.get(env_id, 1.3):5.1f}x {share:7.0%} {1 / share:6.2f}x {made:12.1f} "
+              f"{ready:15.1f}")
+    if args.bare_only:
+        return
     for env_id in TRAINED:
         sim = bare(env_id)  # again, next to the trainer's run
         ppo, episodes = ppo_rate(env_id, args.ppo_iterations)

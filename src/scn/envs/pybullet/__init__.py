@@ -9,6 +9,7 @@ import time: the family (``scn.envs.make``) calls ``register`` once an id of it 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import sys
 
@@ -37,10 +38,21 @@ def is_bullet_id(env_id: str) -> bool:
     return env_id.endswith("BulletEnv-v0")
 
 
+BATCHED_ENTRY_POINTS = {env_id: f"scn.envs.pybullet.batched:{env_id.removesuffix('-v0')}"
+                        for env_id in ROBOSCHOOL_IDS if env_id != ATLAS_ID}
+"""The package's ids, built by our subclasses with batched PyBullet calls
+(``scn.envs.pybullet.batched``; ``ID@batched=False`` builds the package's own robot)."""
+
+
 def register() -> None:
-    """Register the package's ids (its import does) and the Atlas id; idempotent."""
+    """Register the package's ids (its import does), point them at our batched envs, and
+    register the Atlas id; idempotent."""
     import pybullet_envs_gymnasium  # noqa: F401  (registers HopperBulletEnv-v0, ...)
 
+    for env_id, entry_point in BATCHED_ENTRY_POINTS.items():
+        spec = gym.registry[env_id]
+        if spec.entry_point != entry_point:  # the rest of the package's spec stays
+            gym.registry[env_id] = dataclasses.replace(spec, entry_point=entry_point)
     if ATLAS_ID not in gym.registry:
         gym.register(ATLAS_ID, entry_point="scn.envs.pybullet.atlas:AtlasForwardWalkBulletEnv",
                      max_episode_steps=1000)
@@ -93,5 +105,5 @@ def wrap(env: gym.Env) -> gym.Env:
     return FirstReset(env)
 
 
-__all__ = ["ATLAS_ID", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS", "FirstReset",
-           "assets_root", "fetch_roboschool", "is_bullet_id", "register", "wrap"]
+__all__ = ["ATLAS_ID", "BATCHED_ENTRY_POINTS", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS",
+           "FirstReset", "assets_root", "fetch_roboschool", "is_bullet_id", "register", "wrap"]

@@ -26,12 +26,12 @@ from typing import ClassVar
 import numpy as np
 import pybullet
 from pybullet_envs_gymnasium.env_bases import MJCFBaseBulletEnv
-from pybullet_envs_gymnasium.robot_bases import XmlBasedRobot
 from pybullet_envs_gymnasium.robot_locomotors import WalkerBase
 from pybullet_envs_gymnasium.scene_stadium import SinglePlayerStadiumScene
 
 from scn.envs.pybullet import ATLAS_ID
 from scn.envs.pybullet.assets import atlas_urdf
+from scn.envs.pybullet.batched import BatchedWalker
 
 TIMESTEP = 0.0165 / 8
 FRAME_SKIP = 8
@@ -63,7 +63,7 @@ class AtlasRobot(WalkerBase):
             body = self._p.loadURDF(self.urdf_path, flags=flags)
             self.objects = [body]
             self.parts, self.jdict, self.ordered_joints, self.robot_body = \
-                XmlBasedRobot.addToScene(self, self._p, self.objects)
+                self.addToScene(self._p, self.objects)
             # Roboschool's URDF robot: each joint's torque scale is its URDF effort limit
             for j in self.ordered_joints:
                 j.power_coef = self._p.getJointInfo(body, j.jointIndex)[10]
@@ -87,10 +87,29 @@ class AtlasRobot(WalkerBase):
                        dtype=np.float32)
         return int(np.count_nonzero(np.abs(pos) > 0.99))
 
+    def head_z(self) -> float:
+        return self.head.pose().xyz()[2]
+
     def alive_bonus(self, z: float, pitch: float) -> float:
         """+4 minus the knees at their limit while the head is above 1.3 m, else -1."""
-        head_z = self.head.pose().xyz()[2]
-        return 4 - self.knees_at_limit() if head_z > 1.3 else -1
+        return 4 - self.knees_at_limit() if self.head_z() > 1.3 else -1
+
+
+class BatchedAtlasRobot(BatchedWalker, AtlasRobot):
+    """``AtlasRobot`` with ``BatchedWalker``'s state and torques; knees and head are read from
+    the state ``calc_state`` fetched (``step`` asks for them after it, with no physics between)."""
+
+    def robot_specific_reset(self, bullet_client) -> None:
+        super().robot_specific_reset(bullet_client)
+        self._knee_rows = [self.ordered_joints.index(self.jdict[n]) for n in self.knees]
+        self._head_row = list(self.parts).index("head")
+
+    def knees_at_limit(self) -> int:
+        knees = self._scaled[self._knee_rows].astype(np.float32)
+        return int(np.count_nonzero(np.abs(knees) > 0.99))
+
+    def head_z(self) -> float:
+        return self._parts_xyz[self._head_row, 2]
 
 
 class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
@@ -101,9 +120,10 @@ class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
     foot_collision_cost = -1.0
     joints_at_limit_cost = -0.2
 
-    def __init__(self, render_mode: str | None = None):
+    def __init__(self, render_mode: str | None = None, batched: bool = True):
         # checked here so that a missing or corrupt cache is a one-line error at creation
-        robot = AtlasRobot(str(atlas_urdf()), visuals=render_mode is not None)
+        robot = (BatchedAtlasRobot if batched else AtlasRobot)(
+            str(atlas_urdf()), visuals=render_mode is not None)
         MJCFBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
         self.stateId = -1
         self.rewards = [0.0] * 5
@@ -171,4 +191,4 @@ class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
         self.robot.loaded = False
 
 
-__all__ = ["ATLAS_ID", "AtlasForwardWalkBulletEnv", "AtlasRobot"]
+__all__ = ["ATLAS_ID", "AtlasForwardWalkBulletEnv", "AtlasRobot", "BatchedAtlasRobot"]
