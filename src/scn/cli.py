@@ -170,6 +170,10 @@ class DemoCmd:
 class TrainOptions:
     """Train a policy and write a run directory (config, CSV and TensorBoard logs, checkpoints,
     policy.scn, summary.json). An existing directory is continued with --resume, never overwritten.
+
+    Settings: the trainer's defaults for the env (PPO on an Atari game: Baselines' Atari
+    settings, ATARI_PPO, whatever the defaults below say), with each --ALGO.FIELD flag given on
+    top.
     """
 
     env: str
@@ -219,15 +223,7 @@ class TrainOptions:
                            "into its own run directory), e.g. --out runs/x/seed-{seed}")
         specs = [RunSpec(self.env, normalize_spec(self.policy), seed, self.total_timesteps,
                          self.backend, self.checkpoint_every) for seed in seeds]
-        config = getattr(self, self.algo)
-        if self.algo == "ppo" and self.env.endswith("NoFrameskip-v4"):
-            # an Atari game: Baselines' Atari settings, with the --ppo.* flags given on top
-            import dataclasses
-
-            from scn.trainers.ppo import ATARI_PPO
-
-            config = dataclasses.replace(ATARI_PPO, **{f: getattr(config, f)
-                                                       for f in (given or {}).get("ppo", ())})
+        config = run_config(self.algo, self.env, getattr(self, self.algo), given)
         outs = [self.out_dir(seed) for seed in seeds]
         existed = [out.exists() for out in outs]
         try:
@@ -243,6 +239,20 @@ class TrainOptions:
             print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
                   f"{s.final_reward:.1f}, average episodic reward "
                   f"{s.average_episodic_reward:.1f}, {s.steps_per_second:.0f} steps/s")
+
+
+def run_config(algo: str, env_id: str, parsed: Any, given: Mapping[str, frozenset[str]]) -> Any:
+    """``scn train``'s config: what a run of ``algo`` on ``env_id`` starts from (``base_config``:
+    the class defaults, or the env family's, PPO's Atari settings on a game) with the
+    ``--ALGO.FIELD`` flags given on the command line on top. ``parsed`` holds every field at its
+    class default but for those flags; a sweep's command lines rely on this (``Cell.train_args``
+    writes the differences from the same start)."""
+    import dataclasses
+
+    from scn.trainers.base import base_config
+
+    return dataclasses.replace(base_config(algo, env_id),
+                               **{f: getattr(parsed, f) for f in given.get(algo, ())})
 
 
 def os_error_parts(e: OSError) -> tuple[str, str]:
@@ -608,8 +618,10 @@ class SweepOptions:
     """Train a custom grid (algos x envs x policies x seeds) into one runs directory.
 
     Finished runs are skipped, partial ones resumed, missing ones started; rerun the same command
-    after an interruption. Lists take comma- or space-separated values. --NAME.FIELD flags set
-    that trainer's settings for every run of it.
+    after an interruption. Lists take comma- or space-separated values. Each run starts from its
+    trainer's settings for its env (PPO on an Atari game: Baselines' Atari settings, as scn train;
+    elsewhere the paper sets' PPO, --ppo.protocol baselines-2018); --NAME.FIELD flags set that
+    trainer's settings for every run of it.
     """
 
     envs: tuple[str, ...]
@@ -691,8 +703,9 @@ class ExperimentListCmd:
 class ExperimentRunOptions:
     """Run one of the paper's experiment sets (scn experiment list), then write its report.
 
-    Defaults are the paper's (2M steps, seeds 1..5); flags narrow or widen the grid. Rerunning
-    the same command skips finished runs and resumes interrupted ones.
+    Defaults are the paper's (2M steps, seeds 1..5); flags narrow or widen the grid. A set's
+    trainer settings are for its own envs: an Atari game trains with PPO's Atari settings in
+    every set. Rerunning the same command skips finished runs and resumes interrupted ones.
     """
 
     name: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="NAME")]

@@ -20,7 +20,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
     """
     import jax
 
-    from scn.envs import is_jax_env, jax_env_ids, make_jax_env
+    from scn.envs import family_name, is_jax_env, jax_env_ids, make_jax_env
     from scn.envs.driving.render import render_frame, save_animation
 
     out = Path(out)
@@ -34,9 +34,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, env_id: s
         env_id = env_id or config["env_id"]
     if env_id is None:
         raise ScnError("random actions need an env id (scn render --env ENV_ID --random)")
-    from scn.envs.atari import is_atari_id
-
-    if is_atari_id(env_id):
+    if family_name(env_id) == "atari":
         return render_atari(out, policy, env_id, seed, max_steps)
     if not is_jax_env(env_id):
         raise ScnError(f"scn render draws the driving envs ({', '.join(jax_env_ids())}) and "

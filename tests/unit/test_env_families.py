@@ -3,7 +3,7 @@
 import gymnasium as gym
 import pytest
 
-from scn.envs import EnvFamily, family_of, make_env, register_family
+from scn.envs import EnvFamily, family_name, family_of, make_env, register_family
 from scn.envs.make import FAMILIES
 from scn.errors import ScnError
 
@@ -13,6 +13,9 @@ def test_builtin_families():
     assert family_of("scn/Merge-v1").name == "driving"
     assert family_of("ALE/Pong-v5").name == "ale"
     assert family_of("CartPole-v1") is None
+    # "is this an Atari game?" has one answer, the family's, keyword arguments aside
+    assert family_name("BreakoutNoFrameskip-v4@repeat_action_probability=0.25") == "atari"
+    assert family_name("ALE/Breakout-v5") == "ale" and family_name("CartPole-v1") is None
 
 
 @pytest.fixture

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from scn.envs import env_spaces, family_of, is_jax_env, make_env, make_jax_env
-from scn.envs.atari import is_atari_id
+from scn.envs import env_spaces, family_name, family_of, is_jax_env, make_env, make_jax_env
+from scn.envs.atari import game_of
 from scn.envs.ids import base_env_id, canonical_env_id, split_env_id
 from scn.envs.vector import make_host_envs
 from scn.errors import ScnError
@@ -79,7 +79,8 @@ def test_the_env_gets_the_arguments_and_its_family_the_plain_id():
     envs = make_host_envs(HOPPER_XPOS, 2, seed=0)
     assert envs.reset().shape == (2, 12)
     envs.close()
-    assert is_atari_id("PongNoFrameskip-v4@repeat_action_probability=0.25")
+    sticky = "PongNoFrameskip-v4@repeat_action_probability=0.25"
+    assert family_name(sticky) == "atari" and game_of(sticky) == "pong"
 
 
 def test_an_argument_the_env_does_not_take_or_fails_on_is_one_clear_error():

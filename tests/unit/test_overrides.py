@@ -2,11 +2,15 @@
 settings even when it equals the class default; flags of a trainer that does not run are refused;
 ``--dry-run`` shows every field of every planned run and trains nothing."""
 
+import dataclasses
 import json
 
 import pytest
 
 from scn.cli import given_config_flags, main
+from scn.envs.ids import canonical_env_id
+from scn.trainers.base import config_record
+from scn.trainers.ppo import ATARI_PPO, PPOConfig
 
 
 def plan(capsys, *args):
@@ -42,6 +46,31 @@ def test_dry_run_text_lists_every_field(capsys):
     assert "clip_reward=10.0" in out and "ent_coef=0.03" in out
     # the parts the protocol decides are shown as they will run, not as None
     assert out.count("anneal_lr=True") == 4 and "=None" not in out
+
+
+TINY = ("--ppo.num-envs", "1", "--ppo.num-steps", "32", "--ppo.num-minibatches", "2")
+
+
+@pytest.mark.parametrize("env", ["PongNoFrameskip-v4",
+                                 "BreakoutNoFrameskip-v4@repeat_action_probability=0.25"])
+def test_dry_runs_plan_an_atari_game_with_the_families_settings(env, capsys):
+    """``scn sweep`` and ``scn experiment run`` (the Atari set, and a MuJoCo set given a game)
+    plan one config for one game, in text and in JSON: Baselines' Atari settings, the flags
+    given on top; never the class defaults or the MuJoCo sets' PPO."""
+    want = dataclasses.replace(ATARI_PPO, num_envs=1, num_steps=32, num_minibatches=2)
+    grid = ["--envs", env, "--seeds", "0", "--budget", "64", "--dry-run", *TINY]
+    commands = [["sweep", "--algos", "ppo", "--policies", "cnn-scn-8", *grid],
+                ["experiment", "run", "atari", *grid],
+                ["experiment", "run", "scn-vs-mlp", "--algos", "ppo", *grid]]
+    record = " ".join(f"{k}={v}" for k, v in config_record(want).items())
+    for argv in commands:
+        main([*argv, "--json"])
+        runs = json.loads(capsys.readouterr().out)["runs"]
+        assert runs and {r["env_id"] for r in runs} == {canonical_env_id(env)}
+        assert all(PPOConfig(**r["config"]) == want for r in runs), argv
+        main(argv)
+        out = capsys.readouterr().out
+        assert out.count(f"    ppo: {record}\n") == len(runs), argv
 
 
 @pytest.mark.parametrize("argv", [

@@ -556,6 +556,23 @@ def test_atari_table3_counts_similar_scores_as_scn_wins():
     assert (table["final"].paper_scn_wins, table["final"].paper_mlp_wins) == (35, 25)
 
 
+def test_an_atari_variant_is_a_game_of_its_own_scored_as_its_game():
+    """The Atari family says what a game is (keyword arguments aside): a sticky-action Breakout
+    gets a row of its own, labelled with its arguments, on Breakout's human - random scale."""
+    from scn.experiments.report import atari
+
+    sticky = "BreakoutNoFrameskip-v4@repeat_action_probability=0.25"
+    assert atari.is_atari(sticky) and not atari.is_atari("ALE/Breakout-v5")
+    rows = [_training(env, policy, final, 1.0)
+            for env in ("BreakoutNoFrameskip-v4", sticky)
+            for policy, final in (("cnn-scn-8", 10.0), ("cnn-mlp-512", 11.0))]
+    games = {g.game: g for g in atari.game_rows(rows)}
+    assert set(games) == {"breakout", "breakout@repeat_action_probability=0.25"}
+    assert games["breakout@repeat_action_probability=0.25"].env_id == sticky
+    assert {g.scale_from for g in games.values()} == {"human-random"}
+    assert len({g.scale for g in games.values()}) == 1
+
+
 def test_human_normalised_scores():
     from scn.experiments.atari_scores import REFERENCE, human_normalised
 

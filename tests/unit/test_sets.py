@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 import tyro
 
-from scn.cli import main, train_cmd
+from scn.cli import given_config_flags, main, run_config, train_cmd
 from scn.errors import ScnError
 from scn.experiments import sets
 from scn.experiments.sweep import (
@@ -18,8 +18,9 @@ from scn.experiments.sweep import (
     write_manifest,
 )
 from scn.policies import parse_spec
+from scn.trainers.base import base_config, config_record
 from scn.trainers.es import ESConfig
-from scn.trainers.ppo import PROTOCOLS, PPOConfig
+from scn.trainers.ppo import ATARI_PPO, PROTOCOLS, PPOConfig
 
 
 def dims(sweep):
@@ -173,6 +174,62 @@ def test_the_paper_sets_run_ppo_as_the_paper_could():
     assert drive == {sets.DRIVING_PPO} and sets.DRIVING_PPO.protocol == "baselines-2019"
     atari = sets.atari(seeds=(0,), envs=("PongNoFrameskip-v4",)).cells
     assert {c.config.parts.anneal_lr for c in atari} == {True}
+
+
+# -- one config per cell: the env family's defaults -------------------------------------------
+ATARI_IDS = ("PongNoFrameskip-v4", "BreakoutNoFrameskip-v4@repeat_action_probability=0.25")
+
+
+@pytest.mark.parametrize("env", ATARI_IDS)
+def test_an_atari_game_starts_from_the_families_settings_everywhere(env):
+    """``base_config`` decides once: a bare cell, a cell of overrides, every set's grid (the
+    MuJoCo sets' own PPO says nothing about a game) and ``scn sweep``'s grid give the same."""
+    assert base_config("ppo", env) == ATARI_PPO and base_config("ppo", env) != PPOConfig()
+    assert base_config("ppo", env, sets.PAPER_PPO) == ATARI_PPO  # the family's win
+    assert base_config("ppo", "Hopper-v5", sets.PAPER_PPO) == sets.PAPER_PPO
+    assert base_config("ppo", "Hopper-v5") == PPOConfig()
+    assert base_config("es", env) == ESConfig()  # ES has no Atari settings of its own
+    tiny = {"num_envs": 1, "num_steps": 32}
+    want = dataclasses.replace(ATARI_PPO, **tiny)
+    assert Cell("ppo", env, "cnn-scn-8", 0, 64).config == ATARI_PPO
+    assert Cell("ppo", env, "cnn-scn-8", 0, 64, tiny).config == want
+    built = [sets.atari(envs=(env,), seeds=(0,), overrides={"ppo": tiny}),
+             sets.scn_vs_mlp(envs=(env,), seeds=(0,), algos=("ppo",), overrides={"ppo": tiny}),
+             sets.ablation(envs=(env,), seeds=(0,), overrides={"ppo": tiny})]
+    for sw in built:
+        assert {c.config for c in sw.cells} == {want}, sw.name
+        assert {c.config.protocol for c in sw.cells} == {"baselines-2019"}
+    assert {c.config for c in sets.grid(("ppo",), (env,), ("cnn-scn-8",), (0,), 64, {"ppo": tiny},
+                                        bases={})} == {want}
+    # beside a MuJoCo task in one set, each env keeps its own
+    mixed = sets.scn_vs_mlp(envs=(env, "Hopper-v5"), seeds=(1,), algos=("ppo",))
+    assert {c.env_id: c.config for c in mixed.cells} == {env: ATARI_PPO,
+                                                         "Hopper-v5": sets.PAPER_PPO}
+
+
+@pytest.mark.parametrize("env", ATARI_IDS)
+@pytest.mark.parametrize("overrides", [
+    {},
+    {"num_envs": 1, "num_steps": 32, "num_minibatches": 2},
+    # back to a class default that the family's settings change
+    {"norm_obs": True, "ent_coef": 0.0, "anneal_clip": False},
+    # a part left to another protocol: None, where the family's settings say True
+    {"protocol": "baselines-2018", "anneal_lr": None},
+])
+def test_a_cells_command_line_trains_exactly_the_cell(env, overrides):
+    """``Cell.train_args`` writes the differences from the config ``scn train`` starts from on
+    the env, and ``scn train`` (``run_config``) rebuilds the cell's config from them: the
+    local and Ray executors' runs write the ``config.json`` that the cell expects."""
+    cell = Cell("ppo", env, "cnn-scn-8", 0, 64, overrides)
+    args = cell.train_args("/tmp/x", resume=False)
+    flags = [a for a in args if a.startswith("--ppo.")]
+    assert len(flags) == len(overrides)  # only what differs from the family's settings
+    cmd = tyro.cli(train_cmd(), args=args[1:])
+    config = run_config("ppo", cmd.env, cmd.ppo, given_config_flags(args))
+    assert config == cell.config
+    assert config_record(config) == config_record(cell.config)
+    assert (config.anneal_lr, config.clip_actions) == (cell.config.anneal_lr,
+                                                       cell.config.clip_actions)
 
 
 def test_registry_lists_every_set():

@@ -11,6 +11,7 @@ from scn.envs.make import (
     EnvFamily,
     check_env_id,
     env_spaces,
+    family_name,
     family_of,
     make_env,
     register_family,
@@ -18,5 +19,5 @@ from scn.envs.make import (
 
 register_all()
 
-__all__ = ["FAMILIES", "EnvFamily", "check_env_id", "env_spaces", "family_of", "is_jax_env",
-           "jax_env_ids", "make_env", "make_jax_env", "register_family"]
+__all__ = ["FAMILIES", "EnvFamily", "check_env_id", "env_spaces", "family_name", "family_of",
+           "is_jax_env", "jax_env_ids", "make_env", "make_jax_env", "register_family"]

@@ -67,14 +67,12 @@ def game_id(game: str) -> str:
 
 
 def game_of(env_id: str) -> str:
-    """``"SpaceInvadersNoFrameskip-v4"`` -> ``"space_invaders"`` (the report's game names)."""
-    name = env_id.removesuffix(SUFFIX)
-    return next((g for g in GAMES if game_id(g) == env_id),
+    """``"SpaceInvadersNoFrameskip-v4"`` -> ``"space_invaders"`` (the report's game names); an
+    id's keyword arguments are no part of its game."""
+    base = base_env_id(env_id)
+    name = base.removesuffix(SUFFIX)
+    return next((g for g in GAMES if game_id(g) == base),
                 "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_"))
-
-
-def is_atari_id(env_id: str) -> bool:
-    return base_env_id(env_id).endswith(SUFFIX)
 
 
 def check_atari_id(env_id: str) -> None:

@@ -128,6 +128,14 @@ def family_of(env_id: str) -> EnvFamily | None:
     return next((f for f in FAMILIES if f.matches(base)), None)
 
 
+def family_name(env_id: str) -> str | None:
+    """The name of the family an env id belongs to (None: a plain Gymnasium id): the one answer
+    to "is this an Atari game?" (``family_name(env_id) == "atari"``), keyword arguments aside,
+    for the vector envs, the trainers' per-family settings, rendering and the report."""
+    family = family_of(env_id)
+    return None if family is None else family.name
+
+
 def check_env_id(env_id: str) -> EnvFamily | None:
     """Raise a ScnError for an unknown env id (naming the closest known ids) or one whose
     simulator is not installed (naming the extra); returns its family. Keyword arguments are

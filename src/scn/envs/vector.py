@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from scn.envs.ids import SEPARATOR
-from scn.envs.make import make_env
+from scn.envs.make import family_name, make_env
 from scn.errors import ScnError, require
 
 # "jax": JAX-native envs stepped inside XLA by the trainer itself
@@ -223,9 +223,9 @@ def make_host_envs(env_id: str, num_envs: int, seed: int,
     if num_envs < 1:
         raise ScnError(f"num_envs must be at least 1, got {num_envs}")
     if backend == "gymnasium":
-        from scn.envs.atari import AtariEnvs, is_atari_id
+        if family_name(env_id) == "atari":  # DeepMind's training preprocessing, games as episodes
+            from scn.envs.atari import AtariEnvs
 
-        if is_atari_id(env_id):  # DeepMind's training preprocessing, games as episodes
             return AtariEnvs(env_id, num_envs, seed)
         return GymnasiumEnvs(env_id, num_envs, seed)
     if backend == "envpool":

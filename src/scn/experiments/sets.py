@@ -4,7 +4,9 @@ The paper (Section 5) runs seven sets; here they are ``scn-vs-mlp`` (sets 1 and 
 ``robustness`` (2), ``ablation`` (3), ``learned-structure`` (4), ``driving`` (6), ``atari`` (7)
 and ``locomotor`` (the Locomotor Net case study, Section 6). Defaults are the paper's: 2M env
 steps per run and seeds 1..5 (Atari: 10M steps, seeds 0..2), each trainer's defaults (Baselines
-ppo2 for PPO, the paper's sigma and learning rate for ES) unless a set says otherwise.
+ppo2 for PPO, the paper's sigma and learning rate for ES) unless a set says otherwise; on an env
+whose family has defaults of its own for the trainer (PPO on an Atari game) a run starts from
+those in every set, as ``scn train`` does (``scn.trainers.base.base_config``).
 
 Cells are ordered seed-major (every policy and env of seed 1 first), so a sweep stopped early
 already holds complete comparisons for its first seeds.
@@ -27,8 +29,8 @@ from scn.errors import ScnError
 from scn.experiments.sweep import Cell, Evaluation, Sweep, with_overrides
 from scn.policies.specs import parse_spec
 from scn.trainers import get_trainer, trainers
+from scn.trainers.base import base_config
 from scn.trainers.es import ESConfig
-from scn.trainers.ppo import ATARI_PPO as PPO_ATARI_DEFAULTS
 from scn.trainers.ppo import PPOConfig
 
 PAPER_BUDGET = 2_000_000
@@ -80,12 +82,12 @@ PAPER_SIZES: tuple[int, ...] = (64, 32, 16, 8, 4)
 NOISE_LEVELS: tuple[float, ...] = (0.0, 0.1, 0.2, 0.5, 1.0)
 EVAL_EPISODES = 10
 
-# Baselines ppo2's Atari settings, clip range annealed too (scn.trainers.ppo.ATARI_PPO)
-ATARI_PPO = PPO_ATARI_DEFAULTS
 # PPO in the paper's MuJoCo and Roboschool sets: ppo2 as the paper could run it (early 2018:
 # constant learning rate, raw actions to the env, the running return never reset); the later
-# ppo2 is one override away (--ppo.protocol baselines-2019). The driving and Atari sets have
-# their own settings (DRIVING_PPO, ATARI_PPO).
+# ppo2 is one override away (--ppo.protocol baselines-2019). The driving set has its own
+# settings (DRIVING_PPO). A set's settings are for the envs it was written for: on an env whose
+# family has settings of its own (an Atari game: Baselines' Atari settings, ATARI_PPO in
+# scn.trainers.ppo) a run starts from the family's, in every set (``grid``, ``base_config``).
 PAPER_PPO = PPOConfig(protocol="baselines-2018")
 PAPER_BASES: Mapping[str, Any] = MappingProxyType({"ppo": PAPER_PPO})
 
@@ -134,11 +136,11 @@ def grid(algos: Sequence[str], envs: Sequence[str],
     """Every (seed, env, algo, policy) cell, seed-major, duplicates dropped.
 
     ``policies`` is one list for every trainer, or a function of the trainer's name (the
-    ablation MLP differs between ES and PPO). Each trainer's config is ``bases[algo]`` (the
-    set's settings; default ``PAPER_BASES``, then the trainer's defaults) with
-    ``overrides[algo]`` applied: an
-    override always wins, whatever its value. Overrides for a trainer the grid does not run are
-    refused.
+    ablation MLP differs between ES and PPO). Each cell's config is ``overrides[algo]`` applied
+    to ``base_config(algo, env, bases[algo])``: the trainer's defaults for the env's family
+    where it has some (PPO on an Atari game), else ``bases[algo]`` (the set's settings, written
+    for the set's own envs; default ``PAPER_BASES``), else the trainer's defaults. An override
+    always wins, whatever its value. Overrides for a trainer the grid does not run are refused.
     """
     policies_of = policies if callable(policies) else (lambda algo: policies)
     if not all(policies_of(algo) for algo in algos):
@@ -148,14 +150,15 @@ def grid(algos: Sequence[str], envs: Sequence[str],
     if unused:
         raise ScnError(f"settings for {', '.join(unused)} were given, but the grid trains with "
                        f"{', '.join(algos)} only")
-    configs = {algo: with_overrides(bases.get(algo) or get_trainer(algo).config(),
-                                    overrides.get(algo, {})) for algo in algos}
+    configs = {(algo, env): with_overrides(base_config(algo, env, bases.get(algo)),
+                                           overrides.get(algo, {}))
+               for algo in algos for env in envs}
     cells = []
     for seed in seeds:
         for env in envs:
             for algo in algos:
                 for policy in policies_of(algo):
-                    cells.append(Cell(algo, env, policy, seed, budget, configs[algo],
+                    cells.append(Cell(algo, env, policy, seed, budget, configs[(algo, env)],
                                       checkpoint_every, backend))
     return tuple(dict.fromkeys(cells))
 
@@ -303,8 +306,10 @@ def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
     ``NoFrameskip-v4`` games with DeepMind's preprocessing (``scn.envs.atari``), 10M steps (40M
     frames) per run, seeds 0, 1, 2, and Baselines ppo2's Atari settings (``ATARI_PPO``: 8 envs x
     128 steps, 4 minibatches x 4 epochs, lr 2.5e-4 and clip 0.1 annealed, entropy 0.01), the
-    value head on the policy's own trunk. ``policies`` adds specs (``scn-4``: the paper's SCN-4;
-    a spec without ``cnn-`` gets the trunk). Needs the ``atari`` extra (ale-py).
+    value head on the policy's own trunk. Those settings are the Atari family's, not the set's
+    (``base_config``): ``scn train`` and ``scn sweep`` give a game the same. ``policies`` adds
+    specs (``scn-4``: the paper's SCN-4; a spec without ``cnn-`` gets the trunk). Needs the
+    ``atari`` extra (ale-py).
     """
     check_grid_options(budget, seeds, envs, algos, "atari", ("ppo",))
     extra = [p.strip().lower() for p in policies]
@@ -312,7 +317,7 @@ def atari(budget: int = ATARI_BUDGET, seeds: Sequence[int] = ATARI_SEEDS,
     for p in extra:
         parse_spec(p, "ppo")  # a malformed spec is refused before anything runs
     cells = grid(algos, envs, _unique([*ATARI_POLICIES, *extra]), seeds, budget, overrides,
-                 checkpoint_every, bases={"ppo": ATARI_PPO})
+                 checkpoint_every, bases={})  # PPO's Atari settings: the family's
     return Sweep("atari", cells, (), "SCN-8 vs MLP-512 on Atari with PPO (paper set 7)")
 
 

@@ -203,6 +203,10 @@ class Trainer:
     make_multi_learner: Callable[[list[RunSpec], Any], MultiLearner] | None = None
     """Builds a ``MultiLearner`` for several seeds of one cell on backend ``jax`` (None: the
     trainer has none, and ``train_seeds`` trains the seeds one after another)."""
+    family_defaults: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    """Env family name (``scn.envs.family_name``) to the config a run on an env of that family
+    starts from instead of the class defaults (PPO: ``{"atari": ATARI_PPO}``, Baselines' Atari
+    settings). Read through ``base_config`` only."""
 
     def __post_init__(self):
         if not is_dataclass(self.config):
@@ -210,6 +214,10 @@ class Trainer:
         unknown = sorted(set(self.backends) - set(BACKENDS))
         if unknown:
             raise ScnError(f"trainer {self.name!r}: unknown backends {', '.join(unknown)}")
+        wrong = sorted(f for f, c in self.family_defaults.items() if type(c) is not self.config)
+        if wrong:
+            raise ScnError(f"trainer {self.name!r}: the defaults of {', '.join(wrong)} must be "
+                           f"{self.config.__name__}s")
 
 
 def check_fields(cfg: Any, *, at_least_one: tuple[str, ...] = (), positive: tuple[str, ...] = (),
@@ -266,6 +274,28 @@ def get_trainer(name: str) -> Trainer:
     if name not in known:
         raise ScnError(f"unknown algo {name!r}: accepted: {', '.join(known)}")
     return known[name]
+
+
+def base_config(trainer: Trainer | str, env_id: str, fallback: Any = None) -> Any:
+    """The config a run of ``trainer`` on ``env_id`` starts from, before any flag: the trainer's
+    defaults for the env's family where it has some (``Trainer.family_defaults``: PPO on an
+    Atari game trains with Baselines' Atari settings), else ``fallback`` (an experiment set's
+    own settings, written for the envs of the set), else the class defaults.
+
+    The one place that decides it: ``scn train``, sweep cells, experiment sets, ``--dry-run`` and
+    the ``scn train`` command lines of a sweep's executors all start here, so that every entry
+    point trains one cell with one config (and a rerun finds its runs' ``config.json`` as it
+    expects them). A family's defaults win over a set's, because a set's settings (PPO's
+    MuJoCo protocol) say nothing about a game; explicit overrides apply on top of either.
+    """
+    from scn.envs.make import family_name
+
+    trainer = get_trainer(trainer) if isinstance(trainer, str) else trainer
+    family = family_name(env_id)
+    own = None if family is None else trainer.family_defaults.get(family)
+    if own is not None:
+        return own
+    return trainer.config() if fallback is None else fallback
 
 
 def trainer_of(cfg: Any) -> Trainer:

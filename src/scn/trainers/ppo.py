@@ -222,7 +222,8 @@ class PPOConfig:
 # Baselines ppo2's Atari settings (ppo2/run_atari.py of early 2018: 8 envs x 128 steps, 4
 # minibatches x 4 epochs, lr 2.5e-4 and clip range 0.1 both annealed to 0 (run_atari.py passes
 # both as functions, so under either protocol), entropy 0.01); no VecNormalize on Atari.
-# ``scn train`` starts from these on an Atari env.
+# Every PPO run on an Atari game starts from these (``TRAINER.family_defaults``, read by
+# ``scn.trainers.base.base_config``), whichever command or experiment set plans it.
 ATARI_PPO = PPOConfig(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4,
                       learning_rate=2.5e-4, anneal_lr=True, clip_coef=0.1, anneal_clip=True,
                       ent_coef=0.01, norm_obs=False, norm_reward=False)
@@ -781,5 +782,6 @@ class PPOSeeds:
 
 TRAINER = Trainer("ppo", PPOConfig, PPOLearner, backends=("gymnasium", "envpool", "jax"),
                   policy_family="ppo",
-                  description="PPO with OpenAI Baselines ppo2's MuJoCo defaults",
-                  make_multi_learner=PPOSeeds)
+                  description="PPO with OpenAI Baselines ppo2's MuJoCo defaults (on an Atari "
+                              "game, ppo2's Atari settings: ATARI_PPO)",
+                  make_multi_learner=PPOSeeds, family_defaults={"atari": ATARI_PPO})

@@ -27,6 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from scn.envs.atari import game_of
+from scn.envs.ids import base_env_id
+from scn.envs.make import family_name
 from scn.experiments import metrics
 from scn.experiments.atari_scores import REFERENCE, human_normalised
 from scn.experiments.report.load import Inventory, Run
@@ -34,19 +37,20 @@ from scn.experiments.report.rows import CurveRow, TrainingRow
 
 SCN, MLP = "cnn-scn-8", "cnn-mlp-512"
 DEFAULT_TOLERANCE = 0.05
-SUFFIX = "NoFrameskip-v4"
 # the paper's Table 3 (games won of 60)
 PAPER_TABLE3 = {"final": (35, 25), "average": (34, 26)}
 
 
 def game_name(env_id: str) -> str:
-    """``SpaceInvadersNoFrameskip-v4`` -> ``space_invaders``."""
-    name = env_id.removesuffix(SUFFIX)
-    return "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_")
+    """``SpaceInvadersNoFrameskip-v4`` -> ``space_invaders``; a variant keeps its keyword
+    arguments (``breakout@repeat_action_probability=0.25``), so that it has a row of its own."""
+    base = base_env_id(env_id)
+    return game_of(base) + env_id[len(base):]
 
 
 def is_atari(env_id: str) -> bool:
-    return env_id.endswith(SUFFIX)
+    """The Atari family's answer (``scn.envs.family_name``), variants included."""
+    return family_name(env_id) == "atari"
 
 
 @dataclass(frozen=True)
@@ -108,7 +112,8 @@ def _decide(scn: float, mlp: float, scale: float, tolerance: float) -> tuple[str
     return "mlp", False
 
 
-def _scale(game: str, a: float, b: float) -> tuple[float, str]:
+def _scale(env_id: str, a: float, b: float) -> tuple[float, str]:
+    game = game_of(env_id)  # a variant: its game's reference scores
     if game in REFERENCE:
         random, human = REFERENCE[game]
         return abs(human - random), "human-random"
@@ -125,14 +130,13 @@ def game_rows(training: list[TrainingRow], tolerance: float = DEFAULT_TOLERANCE,
         s, m = by.get((env_id, SCN)), by.get((env_id, MLP))
         if s is None or m is None:
             continue
-        game = game_name(env_id)
-        scale, scale_from = _scale(game, s.final_mean, m.final_mean)
+        scale, scale_from = _scale(env_id, s.final_mean, m.final_mean)
         fw, fr = _decide(s.final_mean, m.final_mean, scale, tolerance)
         aw, ar = _decide(s.average_mean, m.average_mean,
-                         _scale(game, s.average_mean, m.average_mean)[0], tolerance)
-        rows.append(AtariGameRow(game, env_id, s.seeds, m.seeds, s.final_mean, m.final_mean,
-                                 s.average_mean, m.average_mean, scale, scale_from, tolerance,
-                                 fw, fr, aw, ar))
+                         _scale(env_id, s.average_mean, m.average_mean)[0], tolerance)
+        rows.append(AtariGameRow(game_name(env_id), env_id, s.seeds, m.seeds, s.final_mean,
+                                 m.final_mean, s.average_mean, m.average_mean, scale,
+                                 scale_from, tolerance, fw, fr, aw, ar))
     return rows
 
 
@@ -152,7 +156,7 @@ def table3_rows(games: list[AtariGameRow]) -> list[AtariTableRow]:
 def aggregate_rows(runs: list[Run], reps: int, seed: int) -> list[AtariAggregateRow]:
     """IQM and mean human-normalised final reward per policy, P(SCN-8 > MLP-512); over the games
     with reference scores where every listed policy has a finished run."""
-    runs = [r for r in runs if is_atari(r.env_id) and game_name(r.env_id) in REFERENCE
+    runs = [r for r in runs if is_atari(r.env_id) and game_of(r.env_id) in REFERENCE
             and r.algo == "ppo"]
     policies = sorted({r.policy for r in runs})
     games = sorted(e for e in {r.env_id for r in runs}
@@ -164,7 +168,7 @@ def aggregate_rows(runs: list[Run], reps: int, seed: int) -> list[AtariAggregate
         cols = [sorted((r for r in runs if r.env_id == e and r.policy == policy),
                        key=lambda r: r.seed) for e in games]
         k = min(len(c) for c in cols)
-        return np.array([[human_normalised(game_name(e), r.final) for r in c[:k]]
+        return np.array([[human_normalised(game_of(e), r.final) for r in c[:k]]
                          for e, c in zip(games, cols, strict=True)]).T, sum(map(len, cols))
 
     mats = {p: matrix(p) for p in policies}

@@ -18,7 +18,14 @@ from typing import Any, Literal
 
 from scn.errors import ScnError
 from scn.rundir import run_path
-from scn.trainers.base import RunSpec, Trainer, config_doc, get_trainer, trainers
+from scn.trainers.base import (
+    RunSpec,
+    Trainer,
+    base_config,
+    config_doc,
+    get_trainer,
+    trainers,
+)
 
 Algo = str
 Module = Literal["full", "linear", "nonlinear"]
@@ -50,10 +57,13 @@ def field_defaults(cfg: Any) -> dict[str, Any]:
             for f in fields(cfg)}
 
 
-def non_default_fields(cfg: Any) -> dict[str, Any]:
-    """The fields of a config that differ from its class defaults (the user's overrides)."""
-    return {name: getattr(cfg, name) for name, default in field_defaults(cfg).items()
-            if getattr(cfg, name) != default}
+def non_default_fields(cfg: Any, base: Any = None) -> dict[str, Any]:
+    """The fields of a config that differ from ``base`` (default: its class defaults), as set
+    (a field left to another, PPO's ``anneal_lr`` to its ``protocol``, stays None)."""
+    against = field_defaults(cfg) if base is None else \
+        {f.name: getattr(base, f.name) for f in fields(base)}
+    return {name: getattr(cfg, name) for name, value in against.items()
+            if getattr(cfg, name) != value}
 
 
 @dataclass(frozen=True)
@@ -61,9 +71,11 @@ class Cell:
     """One training run of a sweep.
 
     ``algo`` is a registered trainer's name. ``config`` is that trainer's config dataclass, or a
-    mapping of field overrides on its defaults, or None for the defaults; it is always stored as
-    the config dataclass (which validated itself when built). ``backend`` must be one of the
-    trainer's backends. Budget, seed and ``checkpoint_every`` are validated by ``RunSpec``.
+    mapping of field overrides on the config a run on ``env_id`` starts from, or None for that
+    config (``scn.trainers.base.base_config``: the class defaults, or the env family's, PPO's
+    Atari settings on an Atari game); it is always stored as the config dataclass (which
+    validated itself when built). ``backend`` must be one of the trainer's backends. Budget,
+    seed and ``checkpoint_every`` are validated by ``RunSpec``.
     """
 
     algo: Algo
@@ -81,9 +93,9 @@ class Cell:
         trainer = self.trainer  # an unknown algo: a ScnError naming the registered ones
         cfg = self.config
         if cfg is None:
-            cfg = trainer.config()
+            cfg = base_config(trainer, self.env_id)
         elif isinstance(cfg, Mapping):
-            cfg = with_overrides(trainer.config(), cfg)
+            cfg = with_overrides(base_config(trainer, self.env_id), cfg)
         elif type(cfg) is not trainer.config:
             raise ScnError(f"a {self.algo} cell takes a {trainer.config.__name__}, got "
                            f"{type(cfg).__name__}")
@@ -124,9 +136,11 @@ class Cell:
     def train_args(self, out: str | Path, resume: bool) -> list[str]:
         """``scn train`` arguments that train this cell into ``out``.
 
-        Only the config fields that differ from the class defaults become ``--ALGO.FIELD``
-        flags, so the command line stays readable in a log and a default changed later in the
-        code is not pinned by old commands.
+        Only the config fields that differ from the config ``scn train`` starts from on this env
+        (``base_config``: the class defaults, or the env family's) become ``--ALGO.FIELD``
+        flags, so that ``scn train`` rebuilds exactly this cell's config, the command line
+        stays readable in a log, and a default changed later in the code is not pinned by old
+        commands.
         """
         args = ["train", "--env", self.env_id, "--algo", self.algo, "--policy", self.policy,
                 "--seed", str(self.seed), "--total-timesteps", str(self.total_timesteps),
@@ -135,7 +149,8 @@ class Cell:
         if resume:
             args.append("--resume")
         defaults = field_defaults(self.config)
-        for name, value in non_default_fields(self.config).items():
+        for name, value in non_default_fields(self.config,
+                                              base_config(self.trainer, self.env_id)).items():
             flag = f"--{self.algo}.{name.replace('_', '-')}"
             if isinstance(value, bool) and isinstance(defaults[name], bool):  # a flag pair
                 args.append(flag if value else f"--{self.algo}.no-{name.replace('_', '-')}")
