@@ -618,10 +618,9 @@ class SweepOptions:
     """Train a custom grid (algos x envs x policies x seeds) into one runs directory.
 
     Finished runs are skipped, partial ones resumed, missing ones started; rerun the same command
-    after an interruption. Lists take comma- or space-separated values. Each run starts from its
-    trainer's settings for its env (PPO on an Atari game: Baselines' Atari settings, as scn train;
-    elsewhere the paper sets' PPO, --ppo.protocol baselines-2018); --NAME.FIELD flags set that
-    trainer's settings for every run of it.
+    after an interruption. Lists take comma- or space-separated values. Each run starts from the
+    settings scn train starts from on its env (PPO on an Atari game: Baselines' Atari settings);
+    --NAME.FIELD flags set that trainer's settings for every run of it.
     """
 
     envs: tuple[str, ...]
@@ -672,8 +671,9 @@ class SweepOptions:
         envs, algos = _str_list(self.envs) or (), _str_list(self.algos) or ()
         check_grid_options(self.budget, seeds, envs, algos, self.name)
         policies = tuple(dict.fromkeys(normalize_spec(p) for p in _str_list(self.policies) or ()))
+        # no set's settings: each run starts where scn train starts on its env
         cells = grid(algos, envs, policies, seeds, self.budget,
-                     explicit_overrides(self, given), self.checkpoint_every,
+                     explicit_overrides(self, given), self.checkpoint_every, bases={},
                      backend=self.backend)
         check_budgets(cells)
         sweep = Sweep(self.name, cells, (), "custom grid (scn sweep)")

@@ -19,12 +19,13 @@ from scn.envs import env_spaces
 from scn.policies import count_params, make_policy
 from scn.rundir import is_run_dir, read_episodes, run_path
 from scn.trainers import RunSpec, train
-from scn.trainers.ppo import PPOConfig
+from scn.trainers.base import base_config
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """PPO, SCN-16 vs MLP-64, Baselines ppo2 defaults."""
+    """PPO, SCN-16 vs MLP-64, with the settings ``scn train`` gives the env (Baselines ppo2's
+    defaults; ``scn.trainers.base.base_config``)."""
 
     env: str = "HalfCheetah-v5"
     """Env id."""
@@ -55,7 +56,8 @@ def run_demo(cfg: DemoConfig, progress: Callable | None = None) -> list[dict]:
         out = Path(cfg.out) / run_path(cfg.env, "ppo", policy, cfg.seed)
         print(f"training {policy} on {cfg.env} for {cfg.total_timesteps} steps -> {out}")
         summary = asdict(train(RunSpec(cfg.env, policy, cfg.seed, cfg.total_timesteps),
-                               PPOConfig(), str(out), resume=is_run_dir(out), progress=progress))
+                               base_config("ppo", cfg.env), str(out), resume=is_run_dir(out),
+                               progress=progress))
         n = count_params(make_policy(policy, "ppo", obs_space, act_space))
         summaries.append({**summary, "params": n.network, "run_dir": str(out),
                           "curve": learning_curve(out, summary["timesteps"])})

@@ -6,8 +6,9 @@ import dataclasses
 import json
 
 import pytest
+import tyro
 
-from scn.cli import given_config_flags, main
+from scn.cli import given_config_flags, main, run_config, train_cmd
 from scn.envs.ids import canonical_env_id
 from scn.trainers.base import config_record
 from scn.trainers.ppo import ATARI_PPO, PPOConfig
@@ -71,6 +72,20 @@ def test_dry_runs_plan_an_atari_game_with_the_families_settings(env, capsys):
         main(argv)
         out = capsys.readouterr().out
         assert out.count(f"    ppo: {record}\n") == len(runs), argv
+
+
+@pytest.mark.parametrize("env", ["Hopper-v5", "PongNoFrameskip-v4"])
+def test_a_sweep_plans_what_scn_train_trains(env, capsys):
+    """``scn sweep`` has no settings of its own: a cell gets what ``scn train`` with the same
+    flags trains (the experiment sets' PPO, baselines-2018, is theirs alone)."""
+    flags = ["--ppo.ent-coef", "0.02", *TINY]
+    train = tyro.cli(train_cmd(), args=["--env", env, *flags])
+    want = run_config("ppo", env, train.ppo, given_config_flags(flags))
+    main(["sweep", "--envs", env, "--algos", "ppo", "--seeds", "1", "--budget", "64", *flags,
+          "--dry-run", "--json"])
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert len(runs) == 2 and all(PPOConfig(**r["config"]) == want for r in runs)
+    assert want.protocol == "baselines-2019" and want.ent_coef == 0.02
 
 
 @pytest.mark.parametrize("argv", [
