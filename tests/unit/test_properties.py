@@ -140,6 +140,9 @@ PPO_RANGES = {
     **dict.fromkeys(("gamma", "gae_lambda"), _unit),
     **dict.fromkeys(("linear_inputs", "critic_inputs"),
                     lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+    "protocol": lambda v: v in ("baselines-2018", "baselines-2019"),
+    **dict.fromkeys(("anneal_lr", "clip_actions", "reset_return"),
+                    lambda v: v is None or isinstance(v, bool)),
 }
 ES_RANGES = {
     "population": lambda v: _at_least_one(v) and v % 2 == 0,
