@@ -2,6 +2,22 @@
 # Create .venv (if missing) and install scn with the test extras. Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# System packages of the tests: headless OpenGL for MuJoCo's renderer (EGL on Mesa's software
+# device: scn render, --capture-video) and Chromium (the HTML report's browser test). Installed
+# with apt-get when missing and we are root; otherwise named.
+pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri chromium)
+missing=()
+if command -v dpkg >/dev/null; then
+  for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+fi
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "setup: the render and browser tests need ${missing[*]} (Debian packages)" >&2
+  fi
+fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[dev]'

@@ -195,6 +195,9 @@ class TrainOptions:
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
     """Show a progress bar."""
+    capture_video: int = 0
+    """Every N iterations (and at the end), a 10 s video of the deterministic policy into
+    RUN_DIR/videos/ (MuJoCo, PyBullet, driving, Atari); 0: none. Training is the same with it."""
 
     def out_dir(self, seed: int | None = None) -> Path:
         seed = self.seed if seed is None else seed
@@ -230,10 +233,11 @@ class TrainOptions:
                                                        for f in (given or {}).get("ppo", ())})
         outs = [self.out_dir(seed) for seed in seeds]
         existed = [out.exists() for out in outs]
+        snapshot = video_capture(self.env, self.capture_video)
         try:
             with progress_bar(self.progress) as report:
                 summaries = train_seeds(specs, config, [str(o) for o in outs], self.resume,
-                                        report)
+                                        report, snapshot)
         except BrokenPipeError:
             raise
         except OSError as e:
@@ -243,6 +247,16 @@ class TrainOptions:
             print(f"{out}: {s.timesteps} steps, {s.episodes} episodes, final reward "
                   f"{s.final_reward:.1f}, average episodic reward "
                   f"{s.average_episodic_reward:.1f}, {s.steps_per_second:.0f} steps/s")
+
+
+def video_capture(env_id: str, every: int) -> Any:
+    """``--capture-video N``'s snapshot hook (None for 0), refused now if the env cannot be
+    filmed."""
+    if every == 0:
+        return None
+    from scn.render.capture import VideoCapture
+
+    return VideoCapture(env_id, every)
 
 
 def os_error_parts(e: OSError) -> tuple[str, str]:
@@ -880,12 +894,14 @@ class ArchiveCmd:
     """A runs directory, e.g. runs/scn-vs-mlp."""
     dest: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="DEST")]
     """The archive folder, e.g. results/scn-vs-mlp (created)."""
+    with_videos: bool = False
+    """Also each run's videos/ (scn train --capture-video), added to runs archived without."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.experiments.archive import archive_runs
 
         with os_errors_in(f"archiving into {self.dest}"):
-            result = archive_runs(self.runs_dir, self.dest)
+            result = archive_runs(self.runs_dir, self.dest, self.with_videos)
         print(result.summary_line(Path(self.dest)))
 
 
@@ -991,17 +1007,19 @@ class AssetsCmd:
 
 @dataclass(frozen=True)
 class RenderCmd:
-    """Play a trained policy (or random actions) in a driving env or an Atari game and write a
-    GIF or a PNG strip.
+    """Play a trained policy (or random actions) and write a GIF, an MP4 or a PNG strip, with the
+    time and return on every frame: MuJoCo and PyBullet tasks, Atari games, the driving envs.
 
-    scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v1 --random --out FILE.png shows an untrained episode (Atari: one whole game).
+    scn render RUN_DIR --out FILE.gif plays the run's deterministic policy (the episode scn eval
+    --seed S scores); scn render --env HalfCheetah-v5 --random --out FILE.mp4 shows random
+    actions (Atari: one whole game). MuJoCo renders with headless OpenGL (EGL or OSMesa, chosen
+    by itself; MUJOCO_GL overrides), PyBullet with its own software renderer.
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
-    """A finished run directory of a driving env or an Atari game."""
+    """A finished run directory."""
     out: str = "episode.gif"
-    """Output file: .gif (animation, 10 frames/s) or .png (a strip of frames)."""
+    """Output file: .gif (animation), .mp4 (H.264 video) or .png (a strip of frames)."""
     env: str | None = None
     """Env id, with --random (default: the run's env)."""
     random: bool = False
@@ -1010,6 +1028,12 @@ class RenderCmd:
     """Seed of the episode."""
     max_steps: int | None = None
     """Stop after this many steps (default: the episode's end)."""
+    seconds: float | None = None
+    """Stop after this many simulated seconds (default: the episode's end)."""
+    size: tuple[int, int] | None = None
+    """Frame WIDTH HEIGHT in pixels (default: the env's own; MuJoCo 480 480, PyBullet 320 240)."""
+    fps: float = 30.0
+    """At most this many frames per second: steps are skipped to keep real time."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.render import render_episode
@@ -1020,9 +1044,10 @@ class RenderCmd:
             raise ScnError("--seed must be non-negative")
         with os_errors_in(f"writing {self.out}"):
             info = render_episode(self.out, run_dir=self.run_dir, env_id=self.env,
-                                  seed=self.seed, max_steps=self.max_steps)
+                                  seed=self.seed, max_steps=self.max_steps,
+                                  seconds=self.seconds, size=self.size, fps=self.fps)
         print(f"{self.out}: {info['steps']} steps, return {info['return']:.1f} "
-              f"({info['outcome']})")
+              f"({info['outcome']}), {info['frames']} frames")
 
 
 def enable_compilation_cache() -> None:

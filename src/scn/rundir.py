@@ -61,6 +61,7 @@ EPISODES = "episodes.csv"
 SUMMARY = "summary.json"
 POLICY = "policy.scn"
 CHECKPOINTS = "checkpoints"
+VIDEOS = "videos"  # scn train --capture-video's films (scn.render.capture)
 CKPT_FORMAT = "scn-checkpoint"
 CKPT_KEYS = ("format", "version", "timesteps", "logs", "state")
 KEEP = 3

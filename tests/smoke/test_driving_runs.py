@@ -89,5 +89,5 @@ def test_render_a_run_and_a_random_episode(ppo_run, tmp_path, scn_cli):
     assert res.returncode == 0, res.stderr
     strip = Image.open(tmp_path / "strip.png")
     assert strip.width > 3 * strip.height  # a horizontal strip of frames
-    bad = scn_cli("render", str(ppo_run), "--out", str(tmp_path / "ep.mp4"))
-    assert bad.returncode == 2 and ".gif or .png" in bad.stderr
+    bad = scn_cli("render", str(ppo_run), "--out", str(tmp_path / "ep.webm"))
+    assert bad.returncode == 2 and ".gif, .mp4 or .png" in bad.stderr

@@ -5,9 +5,11 @@
 (``episodes.csv.gz``, ``progress.csv.gz``; a few tens of kB per run) to the same relative path
 under ``DEST``, with the evaluation JSONs under ``evals/`` and the sweep manifest (``sweep.json``,
 merged with one already there). Checkpoints, TensorBoard files and the sweep's per-run logs stay
-behind. ``scn.rundir``'s readers take the gzipped logs, so ``scn report DEST`` reads an archive
-exactly as it reads a runs directory, and ``scn sweep --archive DEST`` skips the cells already
-in it (``archived_run``).
+behind, and so do the films of ``scn train --capture-video`` (``videos/``) unless asked for
+(``with_videos``: added to a run archived without them, never replacing one). ``scn.rundir``'s
+readers take the gzipped logs, so ``scn report DEST`` reads an archive exactly as it reads a
+runs directory, and ``scn sweep --archive DEST`` skips the cells already in it
+(``archived_run``).
 
 Archiving is idempotent: the gzip streams carry no timestamp, so a run archived twice gives the
 same bytes. A run already in the archive with different contents is never overwritten: the whole
@@ -43,11 +45,13 @@ class ArchiveResult:
     unfinished: list[str] = field(default_factory=list)  # run directories left out
     evals_added: int = 0
     evals_unchanged: int = 0
+    videos_added: int = 0  # with_videos: films added to runs archived before
 
     def summary_line(self, dest: Path) -> str:
+        videos = f"; {self.videos_added} video(s) added" if self.videos_added else ""
         return (f"archive {dest}: {len(self.added)} run(s) added, {self.unchanged} already "
                 f"there, {len(self.unfinished)} unfinished left out; {self.evals_added} "
-                f"evaluation(s) added, {self.evals_unchanged} already there")
+                f"evaluation(s) added, {self.evals_unchanged} already there{videos}")
 
 
 def run_dirs(root: Path) -> Iterator[Path]:
@@ -84,6 +88,15 @@ def archived_files(d: Path) -> dict[str, bytes]:
     return files
 
 
+def videos(d: Path) -> dict[str, bytes]:
+    """The films of run directory ``d`` (``videos/NAME``) -> bytes."""
+    folder = d / rundir.VIDEOS
+    if not folder.is_dir():
+        return {}
+    return {f"{rundir.VIDEOS}/{p.name}": p.read_bytes() for p in sorted(folder.iterdir())
+            if p.is_file() and not p.name.startswith(".")}
+
+
 def _same(target: Path, files: dict[str, bytes]) -> bool:
     """Whether ``target`` already holds exactly ``files`` (the names it has must match)."""
     return all((target / n).is_file() and (target / n).read_bytes() == b for n, b in
@@ -117,8 +130,10 @@ def _read_manifest(path: Path) -> dict | None:
         raise ScnError(f"{path} is corrupt ({type(e).__name__}: {e}); fix or remove it") from e
 
 
-def archive_runs(runs_dir: str | os.PathLike, dest: str | os.PathLike) -> ArchiveResult:
-    """Add every finished run (and evaluation, and the manifest) of ``runs_dir`` to ``dest``.
+def archive_runs(runs_dir: str | os.PathLike, dest: str | os.PathLike,
+                 with_videos: bool = False) -> ArchiveResult:
+    """Add every finished run (and evaluation, and the manifest) of ``runs_dir`` to ``dest``;
+    ``with_videos``: each run's ``videos/`` too.
 
     Raises:
         ScnError: ``runs_dir`` is not a directory, ``dest`` is inside a run directory or is
@@ -133,20 +148,27 @@ def archive_runs(runs_dir: str | os.PathLike, dest: str | os.PathLike) -> Archiv
                   None)
     if inside is not None:
         raise ScnError(f"{dest} is inside the run directory {inside}: choose another archive")
-    result, plan, conflicts = ArchiveResult(), [], []
+    result, plan, conflicts, late = ArchiveResult(), [], [], []
     for d in run_dirs(src):
         rel = d.relative_to(src).as_posix()
         if not _finished(d):
             result.unfinished.append(rel)
             continue
         files, target = archived_files(d), dest / rel
+        films = videos(d) if with_videos else {}
         if target.exists():
-            if _same(target, files):
-                result.unchanged += 1
-            else:
+            if not _same(target, files):
                 conflicts.append(rel)
+                continue
+            new = {n: b for n, b in films.items() if not (target / n).is_file()}
+            conflicts += [f"{rel}/{n}" for n, b in films.items()
+                          if n not in new and (target / n).read_bytes() != b]
+            if new:
+                late.append((target, new))
+            else:
+                result.unchanged += 1
             continue
-        plan.append((rel, files))
+        plan.append((rel, {**files, **films}))
     evals = []
     for path in sorted((src / EVALS).rglob("*.json")) if (src / EVALS).is_dir() else []:
         rel = path.relative_to(src).as_posix()
@@ -167,6 +189,10 @@ def archive_runs(runs_dir: str | os.PathLike, dest: str | os.PathLike) -> Archiv
     for rel, files in plan:
         _write_run(dest / rel, files)
         result.added.append(rel)
+    for target, films in late:
+        for name, data in films.items():
+            atomic_write(target / name, data)
+        result.videos_added += len(films)
     for rel, data in evals:
         atomic_write(dest / rel, data)
         result.evals_added += 1

@@ -77,6 +77,13 @@ class ProgressInfo:
 
 Progress = Callable[[ProgressInfo], None]
 
+Snapshot = Callable[[Path, int, bool, Callable[[Path, dict], None]], None]
+"""Called after each iteration with the run directory, the iterations done, whether the run is
+done, and a function that writes the current policy file (``Learner.save_policy``): ``scn train
+--capture-video`` films the policy with it (``scn.render.capture``). It must leave the learner
+alone, so that training is the same with and without it; its time is left out of the run's wall
+time."""
+
 
 @dataclass(frozen=True)
 class Iteration:
@@ -291,7 +298,7 @@ def config_doc(trainer: Trainer, run: RunSpec, cfg: Any) -> dict[str, Any]:
 
 # -- the lifecycle -----------------------------------------------------------------------------
 def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
-          progress: Progress | None = None) -> Summary:
+          progress: Progress | None = None, snapshot: Snapshot | None = None) -> Summary:
     """Train the run with the trainer that ``cfg`` configures, into the run directory ``out``.
 
     A new directory is created (an existing one is refused unless ``resume``); ``resume``
@@ -311,7 +318,7 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
                 except ScnError as e:
                     raise ScnError(f"{rundir.path}: {e}") from e
             checkpoint = rundir.load_checkpoint() if resume else None
-            return _run(trainer, run, learner, rundir, checkpoint, progress)
+            return _run(trainer, run, learner, rundir, checkpoint, progress, snapshot)
         finally:
             rundir.close()
     finally:
@@ -320,7 +327,8 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
 
 def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
                 resume: bool | list[bool] = False,
-                progress: Progress | None = None) -> list[Summary]:
+                progress: Progress | None = None,
+                snapshot: Snapshot | None = None) -> list[Summary]:
     """Train several seeds of one cell, each into its own run directory (``outs[i]``), as one
     program per iteration where the trainer has a ``MultiLearner`` and the backend is ``jax``.
 
@@ -342,7 +350,8 @@ def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
                        f"(distinct) seeds alone, got {runs}")
     trainer = trainer_of(cfg)
     if len(runs) == 1 or trainer.make_multi_learner is None or runs[0].backend != "jax":
-        return [train(r, cfg, o, f, progress) for r, o, f in zip(runs, outs, flags, strict=True)]
+        return [train(r, cfg, o, f, progress, snapshot)
+                for r, o, f in zip(runs, outs, flags, strict=True)]
     if runs[0].backend not in trainer.backends:
         raise ScnError(f"{trainer.name} supports the backends {', '.join(trainer.backends)}, "
                        f"not {runs[0].backend!r}")
@@ -356,13 +365,14 @@ def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
         at = {_checkpoint_iteration(c) for c in checkpoints}
         run_one_by_one = any(rd.finished for rd in rundirs) or len(at) > 1
         if not run_one_by_one:
-            return _run_seeds(trainer, runs, learner, rundirs, checkpoints, progress)
+            return _run_seeds(trainer, runs, learner, rundirs, checkpoints, progress, snapshot)
     finally:
         for rd in rundirs:
             rd.close()
         learner.close()
     # resumed runs at different iterations: each on its own (a finished one returns its summary)
-    return [train(r, cfg, o, f, progress) for r, o, f in zip(runs, outs, flags, strict=True)]
+    return [train(r, cfg, o, f, progress, snapshot)
+            for r, o, f in zip(runs, outs, flags, strict=True)]
 
 
 def _checkpoint_iteration(checkpoint: dict | None) -> int:
@@ -374,7 +384,7 @@ def _checkpoint_iteration(checkpoint: dict | None) -> int:
 
 def _run_seeds(trainer: Trainer, runs: list[RunSpec], learner: MultiLearner,
                rundirs: list[RunDir], checkpoints: list[dict | None],
-               progress: Progress | None) -> list[Summary]:
+               progress: Progress | None, snapshot: Snapshot | None = None) -> list[Summary]:
     """``_run`` for a group of seeds in lock step (all at the same iteration)."""
     if checkpoints[0] is None:
         learner.start()
@@ -400,6 +410,9 @@ def _run_seeds(trainer: Trainer, runs: list[RunSpec], learner: MultiLearner,
             done = learner.done(i, track.iteration, track.timesteps)
             if track.iteration % track.run.checkpoint_every == 0 or done:
                 track.save(learner.state_dict(i), final=done)
+            if snapshot is not None:
+                _aside(tracks, lambda i=i, t=track, d=done: snapshot(
+                    t.rundir.path, t.iteration, d, lambda p, m: learner.save_policy(i, p, m)))
             if first is None:
                 first = ProgressInfo(track.timesteps, learner.total_timesteps, sps, recent_mean)
         if progress is not None and first is not None:
@@ -412,6 +425,14 @@ def _run_seeds(trainer: Trainer, runs: list[RunSpec], learner: MultiLearner,
         summaries.append(track.finish(lambda path, meta, i=i: learner.save_policy(i, path, meta),
                                       learner.summary_extra(i, track.iteration)))
     return summaries
+
+
+def _aside(tracks: list[_Track], work: Callable[[], None]) -> None:
+    """Run ``work`` (a snapshot) outside the wall time of ``tracks``' runs."""
+    start = time.perf_counter()
+    work()
+    for track in tracks:
+        track.start += time.perf_counter() - start
 
 
 class _Track:
@@ -467,7 +488,8 @@ class _Track:
 
 
 def _run(trainer: Trainer, run: RunSpec, learner: Learner, rundir: RunDir,
-         checkpoint: dict | None, progress: Progress | None) -> Summary:
+         checkpoint: dict | None, progress: Progress | None,
+         snapshot: Snapshot | None = None) -> Summary:
     if checkpoint is None:
         learner.start()
     else:
@@ -481,6 +503,9 @@ def _run(trainer: Trainer, run: RunSpec, learner: Learner, rundir: RunDir,
         done = learner.done(track.iteration, track.timesteps)
         if track.iteration % run.checkpoint_every == 0 or done:
             track.save(learner.state_dict(), final=done)
+        if snapshot is not None:
+            _aside([track], lambda d=done: snapshot(rundir.path, track.iteration, d,
+                                                    learner.save_policy))
         if progress is not None:
             progress(ProgressInfo(track.timesteps, learner.total_timesteps, sps, recent_mean))
     if not track.ran:  # resumed from the last checkpoint of a run killed before its summary

@@ -165,15 +165,20 @@ def render_frame(env, state, size: tuple[int, int] = (480, 480),
                  width=edge)
 
     frame = img.resize(size, Image.Resampling.LANCZOS)
-    if text:
-        overlay = Image.new("RGBA", size, (0, 0, 0, 0))
-        odraw = ImageDraw.Draw(overlay)
-        font = ImageFont.load_default(size=max(10, size[1] // 32))
-        box = odraw.multiline_textbbox((6, 6), text, font=font)
-        odraw.rectangle((box[0] - 4, box[1] - 4, box[2] + 4, box[3] + 4), fill=TEXT_BG)
-        odraw.multiline_text((6, 6), text, fill=(255, 255, 255, 255), font=font)
-        frame = Image.alpha_composite(frame.convert("RGBA"), overlay).convert("RGB")
-    return frame
+    return caption(frame, text) if text else frame
+
+
+def caption(frame: Image.Image, text: str) -> Image.Image:
+    """``frame`` with ``text`` in white on a translucent box in its top-left corner (every
+    ``scn render`` frame's time and return)."""
+    size = frame.size
+    overlay = Image.new("RGBA", size, (0, 0, 0, 0))
+    odraw = ImageDraw.Draw(overlay)
+    font = ImageFont.load_default(size=max(10, size[1] // 32))
+    box = odraw.multiline_textbbox((6, 6), text, font=font)
+    odraw.rectangle((box[0] - 4, box[1] - 4, box[2] + 4, box[3] + 4), fill=TEXT_BG)
+    odraw.multiline_text((6, 6), text, fill=(255, 255, 255, 255), font=font)
+    return Image.alpha_composite(frame.convert("RGBA"), overlay).convert("RGB")
 
 
 def save_animation(frames: Sequence[Image.Image], path: str | Path, fps: float = 10.0,
