@@ -170,3 +170,121 @@ def roboschool_assets(tmp_path_factory):
         os.environ.pop("SCN_ASSETS_DIR", None)
     else:
         os.environ["SCN_ASSETS_DIR"] = old
+
+
+# -- headless Chromium over the DevTools protocol (the HTML report's browser test) ---------------
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--window-size=1400,1000",
+                  "--remote-debugging-port=0")
+
+
+class Page:
+    """One Chromium tab: ``call`` sends a DevTools command and returns its result; the events
+    that arrive meanwhile are kept in ``events`` (console messages, exceptions, requests)."""
+
+    def __init__(self, ws):
+        self.ws, self.events, self._id = ws, [], 0
+
+    def call(self, method: str, **params):
+        import json
+
+        self._id += 1
+        self.ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=120))
+            if msg.get("id") == self._id:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+            self.events.append(msg)
+
+    def evaluate(self, expression: str):
+        """The value of a JavaScript expression in the page (an exception fails the test)."""
+        res = self.call("Runtime.evaluate", expression=expression, returnByValue=True,
+                        awaitPromise=True)
+        if "exceptionDetails" in res:
+            raise AssertionError(f"{expression}: {res['exceptionDetails']}")
+        return res["result"].get("value")
+
+    def wait_for(self, expression: str, timeout: float = 120) -> None:
+        deadline = time.time() + timeout
+        while not self.evaluate(expression):
+            if time.time() > deadline:
+                raise AssertionError(f"timed out waiting for {expression}")
+            time.sleep(0.2)
+
+    def errors(self) -> list[str]:
+        """Console errors and uncaught exceptions seen so far."""
+        out = []
+        for e in self.events:
+            method, p = e.get("method"), e.get("params", {})
+            if method == "Runtime.exceptionThrown":
+                out.append(str(p.get("exceptionDetails")))
+            elif method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
+                out.append(str(p.get("args")))
+            elif method == "Log.entryAdded" and p.get("entry", {}).get("level") == "error":
+                out.append(str(p["entry"]))
+        return out
+
+    def requests(self) -> list[str]:
+        return [e["params"]["request"]["url"] for e in self.events
+                if e.get("method") == "Network.requestWillBeSent"]
+
+
+def chromium_binary() -> str | None:
+    import shutil
+
+    return next((b for b in ("chromium", "chromium-browser", "google-chrome")
+                 if shutil.which(b)), None)
+
+
+@pytest.fixture
+def chromium(tmp_path):
+    """``chromium(url)``: a headless Chromium (Debian's ``chromium``, installed by
+    scripts/setup.sh) with a fresh profile, its one tab opened on ``url``, as a ``Page``. Without
+    the browser the test fails under CI (CI=true) and is skipped elsewhere, saying so."""
+    import contextlib
+    import json
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    binary = chromium_binary()
+    if binary is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is missing: scripts/setup.sh installs it (apt-get install "
+                        "chromium)")
+        pytest.skip("needs Chromium (Debian: apt-get install chromium; scripts/setup.sh does)")
+    profile = tmp_path / "chromium-profile"
+    profile.mkdir()
+    proc = subprocess.Popen([binary, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                             "about:blank"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    sockets = contextlib.ExitStack()
+
+    def open_page(url: str) -> Page:
+        port_file, deadline = profile / "DevToolsActivePort", time.time() + 60
+        while not (port_file.exists() and port_file.read_text().count("\n") >= 1):
+            if time.time() > deadline or proc.poll() is not None:
+                raise AssertionError("Chromium did not start its DevTools server")
+            time.sleep(0.1)
+        port = int(port_file.read_text().split()[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=30) as r:
+            target = next(t for t in json.load(r) if t["type"] == "page")
+        page = Page(sockets.enter_context(connect(target["webSocketDebuggerUrl"], max_size=None,
+                                                  open_timeout=30)))
+        for domain in ("Runtime", "Log", "Page", "Network"):
+            page.call(f"{domain}.enable")
+        page.call("Page.navigate", url=url)
+        page.wait_for("document.readyState === 'complete'")
+        return page
+
+    yield open_page
+    sockets.close()
+    proc.terminate()
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

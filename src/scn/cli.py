@@ -850,7 +850,8 @@ def commands() -> Any:
 
 @dataclass(frozen=True)
 class ReportCmd:
-    """Write the paper's tables and figures for a runs directory (report.md, CSV, PNG)."""
+    """Write the paper's tables and figures for a runs directory (report.md, CSV, PNG; with
+    --html also report.html, the same as an interactive page)."""
 
     runs_dir: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUNS_DIR")]
     """A runs directory, e.g. runs/scn-vs-mlp."""
@@ -862,6 +863,9 @@ class ReportCmd:
     why)."""
     reference: str | None = None
     """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
+    html: bool = False
+    """Also OUT/report.html: interactive learning curves and sortable tables, a static page that
+    opens from the file system (plotly.min.js beside it)."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         if self.reference is not None and not Path(self.reference).is_dir():
@@ -876,8 +880,9 @@ class ReportCmd:
         with os_errors_in(f"writing the report to {out}"):
             path = write_report(Path(self.runs_dir), out, require_runs=True,
                                 reference=None if self.reference is None else
-                                Path(self.reference), atari_tolerance=self.atari_tolerance)
-        print(f"report: {path}")
+                                Path(self.reference), atari_tolerance=self.atari_tolerance,
+                                page=self.html)
+        print(f"report: {path}" + (f", {path.with_name('report.html')}" if self.html else ""))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ Reads (never writes) ``RUNS_DIR``:
   then runs that are missing, unfinished or failed are listed and tables say how many seeds
   of how many expected they average.
 
-Writes to ``out_dir``: ``report.md`` and, for each section whose data exists, its CSV and PNG.
+Writes to ``out_dir``: ``report.md`` and, for each section whose data exists, its CSV and PNG;
+with ``page``, also ``report.html``: the same tables, sortable, and interactive learning curves,
+as a static page (``scn.experiments.report.html``).
 Metric definitions, the normalisation and the bootstrap are in ``scn.experiments.metrics``.
 
 The package: ``load`` and ``manifest`` read the runs directory, ``tables`` and ``aggregates``
@@ -27,7 +29,7 @@ from pathlib import Path
 
 from scn.errors import ScnError, require
 from scn.experiments import metrics
-from scn.experiments.report import atari, figures, markdown, settings
+from scn.experiments.report import atari, figures, html, markdown, settings
 from scn.experiments.report.aggregates import aggregate_rows
 from scn.experiments.report.load import Eval, Inventory, Run, load_inventory
 from scn.experiments.report.params import param_counts
@@ -64,7 +66,7 @@ _OUTPUTS = re.compile(r"(report\.md|training\.csv|settings\.csv|reference\.csv|"
                       r"curves_[\w.-]+\.(png|csv)|"
                       r"robustness\.(csv|png)|ablation\.(csv|png)|learned_structure\.csv|"
                       r"aggregates\.csv|atari_(table3|games|aggregates|curves)\.csv|"
-                      r"atari_curves\.png)")
+                      r"atari_curves\.png|report\.html|plotly\.min\.js)")
 
 
 @dataclass(frozen=True)
@@ -176,10 +178,12 @@ _SECTIONS: tuple[_Builder, ...] = (
 )
 
 
-def _prepare(runs_dir: Path, out_dir: Path) -> None:
+def _prepare(runs_dir: Path, out_dir: Path, page: bool = False) -> None:
     """Refuse, before reading anything, what cannot be reported."""
     require("matplotlib", "report", "scn report")
     require("rliable", "report", "scn report")
+    if page:
+        require("plotly", "report", "scn report --html")
     if not runs_dir.is_dir():
         raise ScnError(f"runs directory {runs_dir} does not exist or is not a directory")
     if out_dir.resolve() == runs_dir.resolve():
@@ -236,7 +240,7 @@ def pick_reference(candidates: Sequence[Path], runs: list[Run]) -> Path | None:
 def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP_REPS,
                  seed: int = metrics.BOOTSTRAP_SEED, require_runs: bool = False,
                  reference: Path | Sequence[Path] | None = None,
-                 atari_tolerance: float = atari.DEFAULT_TOLERANCE) -> Path:
+                 atari_tolerance: float = atari.DEFAULT_TOLERANCE, page: bool = False) -> Path:
     """Write ``out_dir/report.md`` with its CSV tables and PNG figures; returns its path.
 
     Args:
@@ -254,16 +258,18 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
         atari_tolerance: Table 3's similarity rule: SCN-8 wins a game when it scores at least
             MLP-512 minus this fraction of the game's human - random gap
             (``scn.experiments.report.atari``).
+        page: also write ``report.html`` and ``plotly.min.js`` (``report.html``'s module).
 
     Raises:
         ScnError: ``runs_dir`` is not a directory, ``out_dir`` is ``runs_dir``, matplotlib /
-            rliable are not installed, or (``require_runs``) there is nothing to report.
+            rliable (plotly, for ``page``) are not installed, or (``require_runs``) there is
+            nothing to report.
     """
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     if not (isinstance(atari_tolerance, int | float) and 0 <= atari_tolerance < 1):
         raise ScnError(f"the Atari tolerance is a fraction of a game's human - random gap in "
                        f"[0, 1), got {atari_tolerance!r}")
-    _prepare(runs_dir, out_dir)
+    _prepare(runs_dir, out_dir, page)
     inv = load_inventory(runs_dir, out_dir)
     if require_runs and not inv.runs and not inv.evals:
         raise ScnError(_nothing_to_report(inv, runs_dir))
@@ -278,12 +284,13 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
         reference = pick_reference([Path(c) for c in reference], inv.runs)
     data = _Data(inv, training_rows(inv, params), reps, seed,
                  reference_rows(reference, inv.runs), reference, cells, atari_tolerance)
-    texts = [markdown.header(inv, runs_dir)]
+    texts, tables = [markdown.header(inv, runs_dir)], {}
     for build in _SECTIONS:
         section = build(data)
         if section is None:
             continue
         for table in section.tables:
+            tables[table.name] = table.rows
             write_csv(out_dir / f"{table.name}.csv", table.rows)
             if table.plot is not None:
                 table.plot(table.rows, colours, out_dir / f"{table.name}.png")
@@ -291,4 +298,7 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
     texts.append(markdown.section_problems(inv))
     path = out_dir / "report.md"
     path.write_text("\n\n".join(texts) + "\n")
+    if page:
+        title = texts[0].splitlines()[0].removeprefix("# ")
+        html.write_site(out_dir, html.site_data(inv, tables, runs_dir, out_dir, colours, title))
     return path

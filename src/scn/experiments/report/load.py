@@ -53,6 +53,9 @@ class Run:
     config: dict[str, Any] = field(default_factory=dict)  # its config.json
     iteration_ends: np.ndarray = field(default_factory=lambda: np.empty(0))  # [iterations]
     """The env step at the end of each logged iteration (``progress.csv``)."""
+    iteration_walls: np.ndarray = field(default_factory=lambda: np.empty(0))  # [iterations]
+    """The run's wall time (s) at the end of each logged iteration (``progress.csv``; NaN where
+    a row has none): the HTML report's wall-time axis."""
 
     @property
     def key(self) -> Key:
@@ -181,13 +184,22 @@ def _reached(d: Path, summary: dict[str, Any] | None, status: str, steps: np.nda
     return progress if progress is not None else last_episode
 
 
-def _iteration_ends(d: Path) -> np.ndarray:
-    """``progress.csv``'s env steps per iteration; empty when it is missing or unreadable (the
-    curve average is then NaN: a report is still written)."""
+def _iteration_ends(d: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``progress.csv``'s env steps and wall time per iteration; empty when it is missing or
+    unreadable (the curve average is then NaN: a report is still written)."""
     try:
-        return np.array([float(row["timesteps"]) for row in rundir.read_progress(d)])
+        rows = rundir.read_progress(d)
+        ends = np.array([float(row["timesteps"]) for row in rows])
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError, csv.Error):
-        return np.empty(0)
+        return np.empty(0), np.empty(0)
+    return ends, np.array([_number(row.get("wall_s")) for row in rows])
+
+
+def _number(text: Any) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def _load_run(d: Path, root: Path) -> Run:
@@ -198,9 +210,10 @@ def _load_run(d: Path, root: Path) -> Run:
     if rundir.log_file(d, rundir.EPISODES) is None and status == "finished":
         raise ValueError(f"finished ({rundir.SUMMARY}) but has no {rundir.EPISODES}")
     steps, rets = _read_episodes(d, tolerate_torn_tail=summary is None)
+    ends, walls = _iteration_ends(d)
     return Run(_rel(d, root), env_id, algo, policy, seed, total, status,
                _reached(d, summary, status, steps), steps, rets, reason, config=cfg,
-               iteration_ends=_iteration_ends(d))
+               iteration_ends=ends, iteration_walls=walls)
 
 
 def theta_view(run: Run, root: Path) -> Run | None:
@@ -230,7 +243,9 @@ def theta_view(run: Run, root: Path) -> Run | None:
     steps, rets = (np.asarray(x, np.float64) for x in zip(*points, strict=True))
     return Run(run.rel, run.env_id, run.algo + THETA, run.policy, run.seed, run.total_timesteps,
                run.status, run.timesteps, steps, rets, run.reason, final, view_of=run.algo,
-               config=run.config, iteration_ends=steps)
+               config=run.config, iteration_ends=steps,
+               iteration_walls=np.interp(steps, run.iteration_ends, run.iteration_walls)
+               if run.iteration_ends.size else np.full(steps.shape, np.nan))
 
 
 def _add_theta_views(inv: Inventory, root: Path) -> None:
