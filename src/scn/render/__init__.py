@@ -116,12 +116,23 @@ def _make(env_id: str, family: str, size: tuple[int, int] | None):
         from scn.envs.atari import make_atari
 
         return make_atari(env_id, training=False, render_mode="rgb_array")
-    if family == "mujoco" and size is not None:
-        return make_env(env_id, render_mode="rgb_array", width=size[0], height=size[1])
+    if family == "mujoco":
+        return make_env(env_id, render_mode="rgb_array", **_mujoco_view(env_id, size))
     env = make_env(env_id, render_mode="rgb_array")
     if family == "pybullet" and size is not None:  # the package's camera reads these
         env.unwrapped._render_width, env.unwrapped._render_height = size
     return env
+
+
+def _mujoco_view(env_id: str, size: tuple[int, int] | None) -> dict[str, Any]:
+    """MuJoCo's camera and frame size: the model's ``track`` camera, which follows the body
+    (Gymnasium's default free camera lets HalfCheetah run out of the frame; a model without one
+    gets the free camera all the same), unless the id's own arguments name a camera."""
+    from scn.envs.ids import split_env_id
+
+    own = split_env_id(env_id)[1]
+    view = {} if {"camera_name", "camera_id"} & set(own) else {"camera_name": "track"}
+    return view if size is None else {**view, "width": size[0], "height": size[1]}
 
 
 def _play_random(env, seed: int) -> None:

@@ -57,7 +57,26 @@ def _hold(fps: float) -> int:
     return max(1, round(HOLD_S * fps))
 
 
+GIF_COLOURS = 64
+
+
+def _palette(frames: list[Image.Image]) -> Image.Image:
+    """One palette of ``GIF_COLOURS`` for the whole film, from four frames spread over it."""
+    picks = [frames[int(i)] for i in np.unique(np.linspace(0, len(frames) - 1, 4).round())]
+    w, h = picks[0].size
+    mosaic = Image.new("RGB", (w * len(picks), h))
+    for k, f in enumerate(picks):
+        mosaic.paste(f.convert("RGB"), (k * w, 0))
+    return mosaic.quantize(colors=GIF_COLOURS, method=Image.Quantize.MEDIANCUT)
+
+
 def _gif(frames: list[Image.Image], path: Path, fps: float) -> None:
+    """One shared palette and no dithering: a pixel that does not change keeps its index, so
+    the frames compress far better than with Pillow's per-frame palettes and dithering
+    (docs/results/gallery.md has the sizes). For quality, write an .mp4."""
+    palette = _palette(frames)
+    frames = [f.convert("RGB").quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in frames]
     ms = round(1000 / fps)
     frames[0].save(path, format="GIF", save_all=True, append_images=frames[1:], loop=0,
                    duration=[ms] * (len(frames) - 1) + [ms * _hold(fps)], optimize=True)
