@@ -39,8 +39,10 @@ def runs(tmp_path_factory):
 
 
 def _not_blank(frame: np.ndarray) -> None:
+    """A drawn scene: spread-out values, more colours than a caption on a flat background (a
+    GIF has at most ``scn.render.video.GIF_COLOURS``)."""
     assert frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.std() > 10 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
+    assert frame.std() > 10 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 16
 
 
 def _check_gif(path, n_frames: int, size: tuple[int, int]) -> None:

@@ -110,6 +110,19 @@ def test_the_page_of_an_archive_works_in_chromium(chromium, tmp_path):
     assert {"final_diff_low", "final_diff_high", "final_p", "curve_p"} <= set(vs)
 
 
+def test_the_page_of_a_broken_sweep_works_too(chromium, tmp_path):
+    """test_report's runs directory: corrupt, failed, unfinished and missing runs, no
+    progress.csv (so no wall times), evaluations: the page still loads without an error."""
+    from test_report import build_runs_dir
+
+    runs = build_runs_dir(tmp_path / "runs")
+    write_report(runs, tmp_path / "report", page=True)
+    data = _check_page(chromium, tmp_path / "report" / "report.html", tmp_path)
+    statuses = {r[data["runs"]["columns"].index("status")] for r in data["runs"]["rows"]}
+    assert statuses == {"finished", "incomplete", "failed"}
+    assert {"robustness", "ablation", "aggregates"} <= set(data["tables"])
+
+
 def test_without_html_no_page_and_a_stale_one_is_removed(tmp_path):
     out = tmp_path / "report"
     write_report(RESULTS / "roboschool-ppo-1m", out, page=True)
