@@ -199,6 +199,9 @@ class TrainOptions:
     """Checkpoint every N iterations / ES generations (and at the end)."""
     progress: bool = True
     """Show a progress bar."""
+    capture_video: int = 0
+    """Every N iterations (and at the end), a 10 s video of the deterministic policy into
+    RUN_DIR/videos/ (MuJoCo, PyBullet, driving, Atari); 0: none. Training is the same with it."""
 
     def out_dir(self, seed: int | None = None) -> Path:
         seed = self.seed if seed is None else seed
@@ -226,10 +229,11 @@ class TrainOptions:
         config = run_config(self.algo, self.env, getattr(self, self.algo), given)
         outs = [self.out_dir(seed) for seed in seeds]
         existed = [out.exists() for out in outs]
+        snapshot = video_capture(self.env, self.capture_video)
         try:
             with progress_bar(self.progress) as report:
                 summaries = train_seeds(specs, config, [str(o) for o in outs], self.resume,
-                                        report)
+                                        report, snapshot)
         except BrokenPipeError:
             raise
         except OSError as e:
@@ -253,6 +257,16 @@ def run_config(algo: str, env_id: str, parsed: Any, given: Mapping[str, frozense
 
     return dataclasses.replace(base_config(algo, env_id),
                                **{f: getattr(parsed, f) for f in given.get(algo, ())})
+
+
+def video_capture(env_id: str, every: int) -> Any:
+    """``--capture-video N``'s snapshot hook (None for 0), refused now if the env cannot be
+    filmed."""
+    if every == 0:
+        return None
+    from scn.render.capture import VideoCapture
+
+    return VideoCapture(env_id, every)
 
 
 def os_error_parts(e: OSError) -> tuple[str, str]:
@@ -849,7 +863,8 @@ def commands() -> Any:
 
 @dataclass(frozen=True)
 class ReportCmd:
-    """Write the paper's tables and figures for a runs directory (report.md, CSV, PNG)."""
+    """Write the paper's tables and figures for a runs directory (report.md, CSV, PNG; with
+    --html also report.html, the same as an interactive page)."""
 
     runs_dir: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="RUNS_DIR")]
     """A runs directory, e.g. runs/scn-vs-mlp."""
@@ -861,6 +876,9 @@ class ReportCmd:
     why)."""
     reference: str | None = None
     """A results archive (scn archive) whose runs of the same cells are shown apart, labelled."""
+    html: bool = False
+    """Also OUT/report.html: interactive learning curves and sortable tables, a static page that
+    opens from the file system (plotly.min.js beside it)."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         if self.reference is not None and not Path(self.reference).is_dir():
@@ -875,8 +893,9 @@ class ReportCmd:
         with os_errors_in(f"writing the report to {out}"):
             path = write_report(Path(self.runs_dir), out, require_runs=True,
                                 reference=None if self.reference is None else
-                                Path(self.reference), atari_tolerance=self.atari_tolerance)
-        print(f"report: {path}")
+                                Path(self.reference), atari_tolerance=self.atari_tolerance,
+                                page=self.html)
+        print(f"report: {path}" + (f", {path.with_name('report.html')}" if self.html else ""))
 
 
 @dataclass(frozen=True)
@@ -893,12 +912,14 @@ class ArchiveCmd:
     """A runs directory, e.g. runs/scn-vs-mlp."""
     dest: Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="DEST")]
     """The archive folder, e.g. results/scn-vs-mlp (created)."""
+    with_videos: bool = False
+    """Also each run's videos/ (scn train --capture-video), added to runs archived without."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.experiments.archive import archive_runs
 
         with os_errors_in(f"archiving into {self.dest}"):
-            result = archive_runs(self.runs_dir, self.dest)
+            result = archive_runs(self.runs_dir, self.dest, self.with_videos)
         print(result.summary_line(Path(self.dest)))
 
 
@@ -1004,17 +1025,19 @@ class AssetsCmd:
 
 @dataclass(frozen=True)
 class RenderCmd:
-    """Play a trained policy (or random actions) in a driving env or an Atari game and write a
-    GIF or a PNG strip.
+    """Play a trained policy (or random actions) and write a GIF, an MP4 or a PNG strip, with the
+    time and return on every frame: MuJoCo and PyBullet tasks, Atari games, the driving envs.
 
-    scn render RUN_DIR --out FILE.gif plays the run's deterministic policy; scn render --env
-    scn/Merge-v1 --random --out FILE.png shows an untrained episode (Atari: one whole game).
+    scn render RUN_DIR --out FILE.gif plays the run's deterministic policy (the episode scn eval
+    --seed S scores); scn render --env HalfCheetah-v5 --random --out FILE.mp4 shows random
+    actions (Atari: one whole game). MuJoCo renders with headless OpenGL (EGL or OSMesa, chosen
+    by itself; MUJOCO_GL overrides), PyBullet with its own software renderer.
     """
 
     run_dir: Annotated[tyro.conf.Positional[str | None], tyro.conf.arg(metavar="RUN_DIR")] = None
-    """A finished run directory of a driving env or an Atari game."""
+    """A finished run directory."""
     out: str = "episode.gif"
-    """Output file: .gif (animation, 10 frames/s) or .png (a strip of frames)."""
+    """Output file: .gif (animation), .mp4 (H.264 video) or .png (a strip of frames)."""
     env: str | None = None
     """Env id, with --random (default: the run's env)."""
     random: bool = False
@@ -1023,6 +1046,12 @@ class RenderCmd:
     """Seed of the episode."""
     max_steps: int | None = None
     """Stop after this many steps (default: the episode's end)."""
+    seconds: float | None = None
+    """Stop after this many simulated seconds (default: the episode's end)."""
+    size: tuple[int, int] | None = None
+    """Frame WIDTH HEIGHT in pixels (default: the env's own; MuJoCo 480 480, PyBullet 320 240)."""
+    fps: float = 30.0
+    """At most this many frames per second: steps are skipped to keep real time."""
 
     def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
         from scn.render import render_episode
@@ -1033,9 +1062,10 @@ class RenderCmd:
             raise ScnError("--seed must be non-negative")
         with os_errors_in(f"writing {self.out}"):
             info = render_episode(self.out, run_dir=self.run_dir, env_id=self.env,
-                                  seed=self.seed, max_steps=self.max_steps)
+                                  seed=self.seed, max_steps=self.max_steps,
+                                  seconds=self.seconds, size=self.size, fps=self.fps)
         print(f"{self.out}: {info['steps']} steps, return {info['return']:.1f} "
-              f"({info['outcome']})")
+              f"({info['outcome']}), {info['frames']} frames")
 
 
 def enable_compilation_cache() -> None:
