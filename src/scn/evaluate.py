@@ -39,15 +39,29 @@ def evaluate(policy: InferencePolicy, env_id: str, episodes: int = 10, action_no
         env.close()
 
 
+_REWRITE = ("scn train ... --resume on it writes the file again from the run's final checkpoint "
+            "(where the run keeps its checkpoints; an archived run does not)")
+
+
 def load_run(run_dir: str | Path) -> tuple[InferencePolicy, dict]:
-    """The trained policy of a finished run directory and its config."""
+    """The trained policy of a finished run directory and its config. A finished run whose policy
+    file is missing or corrupt is told apart from one that has not finished: ``scn train
+    --resume`` writes the file again (``scn.trainers.base._finished``)."""
     config = rundir.read_config(run_dir)
     bad = [k for k in ("env_id", "policy") if not isinstance(config.get(k), str)]
     if bad:
         raise ScnError(f"{Path(run_dir) / rundir.CONFIG} is corrupt: it has no {' or '.join(bad)} "
                        "(a run directory's config.json records both)")
     policy_path = Path(run_dir) / rundir.POLICY
-    if not policy_path.is_file():
+    finished = (Path(run_dir) / rundir.SUMMARY).is_file()
+    if not policy_path.is_file() and not finished:
         raise ScnError(f"{run_dir} has no {rundir.POLICY} yet: the run has not finished "
                        "(continue it with scn train ... --resume)")
-    return load_policy(policy_path), config
+    if not policy_path.is_file():
+        raise ScnError(f"{run_dir} has finished, but its {rundir.POLICY} is missing: {_REWRITE}")
+    try:
+        return load_policy(policy_path), config
+    except ScnError as e:
+        if not finished:
+            raise
+        raise ScnError(f"{e}; the run has finished: {_REWRITE}") from e

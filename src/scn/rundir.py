@@ -12,6 +12,9 @@ DIR/
   events.*         TensorBoard (EventLog)
 ```
 
+Beside it, ``DIR.lock`` exists while a process writes the run (``RunLock``, an ``flock``): one
+writer at a time, whether ``scn train`` or a sweep; a second one is refused, naming the holder.
+
 A directory that exists is never overwritten: ``resume=True`` continues it from its last checkpoint
 (CSV rows and TensorBoard events written after that checkpoint are dropped, so a resumed run's logs
 equal an uninterrupted run's), anything else is refused.
@@ -20,12 +23,16 @@ A kill at any instant leaves nothing or a resumable directory. The directory is 
 temporary sibling (``.NAME.tmp-PID``, removed by the next start once PID is dead) and renamed into
 place with its config.json and checkpoints/. Every file is written atomically
 (``scn.fileio.atomic_write``); a checkpoint is a checksummed msgpack document
-(``scn.fileio.dump_checked``: ``{"format", "version", "timesteps", "logs", "state", "sha256"}``,
-``logs`` being the CSV sizes to cut back to). Before each one is written, latest.ckpt becomes
-latest-1.ckpt and latest-1.ckpt latest-2.ckpt (renames), so the newest of the files present is
-always the most recent. Resume takes the first intact one of latest, final, latest-1, latest-2:
-a corrupt one is reported on stderr and skipped; with none intact it refuses and changes nothing.
-Checkpoints without a checksum (written before checksums) are accepted unverified.
+(``scn.fileio.dump_checked``: ``{"format", "version", "timesteps", "logs", "log_sha256",
+"state", "sha256"}``, ``logs`` being the CSV sizes to cut back to and ``log_sha256`` the digests
+of those bytes). Before each one is written, latest.ckpt becomes latest-1.ckpt and latest-1.ckpt
+latest-2.ckpt (renames), so the newest of the files present is always the most recent. Resume
+takes the first of latest, final, latest-1, latest-2 that is intact and whose logs still begin
+with the bytes it counts (``log_damage``): any other is reported on stderr and skipped; with none
+left it refuses and changes nothing. So the summary, computed from episodes.csv, is computed from
+verified logs only. Checkpoints without a checksum (written before checksums) are accepted
+unverified; those without ``log_sha256`` (before the digests) have their logs checked only for
+what the bytes show (``log_damage`` says what).
 
 Every module that reads runs does it through the readers at the end of this module
 (``read_config``, ``read_summary``, ``read_episodes``, ...), and every run path comes from
@@ -34,13 +41,18 @@ Every module that reads runs does it through the readers at the end of this modu
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import gzip
+import hashlib
 import io
 import json
 import math
 import os
+import secrets
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -63,6 +75,9 @@ POLICY = "policy.scn"
 CHECKPOINTS = "checkpoints"
 CKPT_FORMAT = "scn-checkpoint"
 CKPT_KEYS = ("format", "version", "timesteps", "logs", "state")
+"""A checkpoint's entries in version 1; version 2 adds ``log_sha256`` (``log_damage``)."""
+CKPT_VERSION = 2
+LOGS = (PROGRESS, EPISODES)
 KEEP = 3
 """Checkpoints kept: latest.ckpt and the KEEP - 1 before it (latest-1.ckpt, ...)."""
 EPISODE_FIELDS = ("timesteps", "return", "length")
@@ -164,16 +179,34 @@ class RunDir:
         self.ckpt_dir = self.path / CHECKPOINTS
         self.latest = self.ckpt_dir / "latest.ckpt"
         self.older = [self.ckpt_dir / f"latest-{i}.ckpt" for i in range(1, KEEP)]
-        if resume:
-            self._check_resumable()
-        else:
-            self._create()
         self.episode_returns: list[float] = []
-        self._files: dict[str, io.TextIOWrapper] = {}
+        self._files: dict[str, io.BufferedWriter] = {}
+        self._sha: dict[str, Any] = {}  # log name -> sha256 of every byte it holds
         self._progress_fields: list[str] | None = None
         self.tb = None
+        self._lock: RunLock | None = None
+        if resume:
+            self._check_resumable()
+        self._take_lock()
+        try:
+            if not resume:
+                self._create()
+        except BaseException:
+            self.close()
+            raise
 
     # -- creation and resumption -------------------------------------------------------------
+    def _take_lock(self) -> None:
+        """One writer at a time: a second ``scn train``, or one on a run a sweep trains, is
+        refused before it writes anything. The lock is the sweep's own (``RunLock``)."""
+        path = lock_path(self.path)
+        if RunLock.held_for_this_process(path):
+            return
+        self._lock = RunLock.acquire(path)
+        if self._lock is None:
+            raise ScnError(f"{self.path} is being written by {RunLock.holder(path)} (the holder "
+                           f"of {path}); nothing was written: wait until it ends, or stop it")
+
     def _create(self) -> None:
         exists = ScnError(f"run directory {self.path} already exists; resume it (scn train "
                           "--resume) or choose another directory")
@@ -212,24 +245,38 @@ class RunDir:
 
     # -- logs --------------------------------------------------------------------------------
     def open_logs(self, checkpoint: dict | None) -> None:
-        """Open CSVs and TensorBoard; on resume, cut them back to the checkpoint's state."""
-        offsets = {} if checkpoint is None else checkpoint["logs"]
+        """Open CSVs and TensorBoard; on resume, cut them back to the checkpoint's state.
+
+        The logs are checked against the checkpoint first (``log_damage``; ``load_checkpoint``
+        picks one they match): a damaged log is refused, never padded or read as it is.
+        """
+        prefixes = {}
+        for name in LOGS:
+            data = _read_bytes(self.path / name)
+            damage = log_damage(checkpoint, name, data)
+            if damage is not None:
+                raise ScnError(f"cannot resume {self.path}: {damage}; nothing was changed")
+            prefixes[name] = (data or b"")[:_log_size(checkpoint, name)]
+        try:
+            rows = {name: _parse_log(name, prefixes[name]) for name in LOGS}
+        except ValueError as e:
+            raise ScnError(f"cannot resume {self.path}: {e}; nothing was changed") from e
         for tmp in [*self.path.glob(".*.tmp"), *self.ckpt_dir.glob(".*.tmp")]:
             tmp.unlink()  # atomic_write's, left by a process killed while writing
-        for name in (PROGRESS, EPISODES):
+        for name in LOGS:
             path = self.path / name
             if path.exists():
                 with open(path, "r+b") as f:
-                    f.truncate(int(offsets.get(name, 0)))
-            self._files[name] = open(path, "a", newline="")  # noqa: SIM115 (closed in close())
-        if self._files[EPISODES].tell() == 0:
+                    f.truncate(len(prefixes[name]))
+            self._files[name] = open(path, "ab")  # noqa: SIM115 (closed in close())
+            self._sha[name] = hashlib.sha256(prefixes[name])
+        if not rows[EPISODES]:
             self._append(EPISODES, [EPISODE_FIELDS])
         else:
-            with open(self.path / EPISODES, newline="") as f:
-                self.episode_returns = [float(r["return"]) for r in csv.DictReader(f)]
-        if self._files[PROGRESS].tell() > 0:
-            with open(self.path / PROGRESS, newline="") as f:
-                self._progress_fields = next(csv.reader(f))
+            at = rows[EPISODES][0].index("return")
+            self.episode_returns = [float(r[at]) for r in rows[EPISODES][1:]]
+        if rows[PROGRESS]:
+            self._progress_fields = rows[PROGRESS][0]
         self.tb = EventLog(self.path, None if checkpoint is None else int(checkpoint["timesteps"]))
 
     def log_episodes(self, rows: list[tuple[int, float, int]]) -> None:
@@ -259,13 +306,15 @@ class RunDir:
             fh.flush()
 
     def _append(self, name: str, rows: list) -> None:
-        """CSV ``rows`` onto ``name`` (buffered; ``log_progress`` and checkpoints flush)."""
+        """CSV ``rows`` onto ``name`` (buffered; ``log_progress`` and checkpoints flush), and
+        onto its digest, which the next checkpoint records."""
         buf = io.StringIO()
         csv.writer(buf).writerows(rows)
-        text, fh = buf.getvalue(), self._files[name]
+        data, fh = buf.getvalue().encode(), self._files[name]
         if fileio.FAULT is not None:
-            fileio.fault_point(name, lambda: (fh.write(text[:len(text) // 2]), fh.flush()))
-        fh.write(text)
+            fileio.fault_point(name, lambda: (fh.write(data[:len(data) // 2]), fh.flush()))
+        fh.write(data)
+        self._sha[name].update(data)
 
     # -- checkpoints -------------------------------------------------------------------------
     def checkpoint_files(self) -> list[Path]:
@@ -274,11 +323,18 @@ class RunDir:
 
     def save_checkpoint(self, state: dict[str, Any], timesteps: int, final: bool = False) -> None:
         """Write ``state`` (pytrees, arrays, numbers, strings) atomically to latest.ckpt, after
-        shifting the previous ones down (latest -> latest-1 -> latest-2)."""
+        shifting the previous ones down (latest -> latest-1 -> latest-2).
+
+        With it go the logs' sizes and the sha256 of those bytes (``log_damage``); the logs are
+        fsynced first, so that a checkpoint never outlives, on disk, the rows it counts.
+        """
         for fh in self._files.values():
             fh.flush()
-        doc = {"format": CKPT_FORMAT, "version": 1, "timesteps": int(timesteps),
-               "logs": {name: fh.tell() for name, fh in self._files.items()}, "state": state}
+            os.fsync(fh.fileno())
+        doc = {"format": CKPT_FORMAT, "version": CKPT_VERSION, "timesteps": int(timesteps),
+               "logs": {name: fh.tell() for name, fh in self._files.items()},
+               "log_sha256": {name: sha.hexdigest() for name, sha in self._sha.items()},
+               "state": state}
         data = dump_checked(doc)
         for newer, older in reversed(list(pairwise([self.latest, *self.older]))):
             if newer.exists():
@@ -288,40 +344,158 @@ class RunDir:
             atomic_write(self.ckpt_dir / "final.ckpt", data)
 
     def load_checkpoint(self) -> dict[str, Any] | None:
-        """The newest intact checkpoint, or None when the run has none yet.
+        """The newest intact checkpoint that the logs match (``log_damage``), or None when the
+        run has none.
 
-        A corrupt one is reported on stderr and skipped; a ScnError if none is intact.
+        One that is corrupt, or whose logs were damaged since it was written, is reported on
+        stderr and skipped: resuming from an older one cuts the logs back to where they are
+        whole and trains those iterations again, to the same bytes. A ScnError if none is left
+        (nothing is changed). A run without any checkpoint is trained from its start, which is
+        said on stderr when it had logged iterations (their checkpoints were deleted, or it was
+        stopped before its first).
         """
-        bad = []
+        logs = {name: _read_bytes(self.path / name) for name in LOGS}
+        corrupt, unmatched = [], []
         for path in (p for p in self.checkpoint_files() if p.exists()):
             try:
                 doc = read_checkpoint(path)
             except ScnError as e:
-                bad.append(str(e))
+                corrupt.append(str(e))
                 continue
-            for message in bad:
+            damage = next(filter(None, (log_damage(doc, n, logs[n]) for n in LOGS)), None)
+            if damage is not None:
+                unmatched.append(f"{path.name} does not match the logs: {damage}")
+                continue
+            for message in corrupt + unmatched:
                 print(f"scn: warning: {message}; resuming {self.path} from {path.name} "
                       f"(timesteps {doc['timesteps']}) instead", file=sys.stderr)
             return doc
-        if bad:
-            raise ScnError(f"cannot resume {self.path}: no intact checkpoint ({'; '.join(bad)}); "
-                           "nothing was changed; delete it or train into another directory")
+        if unmatched:
+            raise ScnError(f"cannot resume {self.path}: no intact checkpoint matches its logs "
+                           f"({'; '.join(corrupt + unmatched)}); nothing was changed; restore "
+                           "the logs, or delete it and train it again")
+        if corrupt:
+            raise ScnError(f"cannot resume {self.path}: no intact checkpoint "
+                           f"({'; '.join(corrupt)}); nothing was changed; delete it or train "
+                           "into another directory")
+        rows = max((logs[PROGRESS] or b"").count(b"\n") - 1, 0)
+        if rows:
+            print(f"scn: warning: {self.path} has no checkpoint (they were deleted, or it was "
+                  f"stopped before its first): training it from the start, without the {rows} "
+                  f"iteration(s) in its {PROGRESS}", file=sys.stderr)
+        return None
+
+    def end_checkpoint(self, timesteps: int) -> tuple[Path, dict[str, Any]] | None:
+        """``(path, document)`` of an intact checkpoint at ``timesteps`` (final.ckpt first): the
+        state a finished run ended in, from which its policy file can be written again."""
+        for path in (self.ckpt_dir / "final.ckpt", self.latest, *self.older):
+            try:
+                doc = read_checkpoint(path) if path.exists() else None
+            except ScnError:
+                continue
+            if doc is not None and int(doc["timesteps"]) == timesteps:
+                return path, doc
         return None
 
     # -- end ---------------------------------------------------------------------------------
     def write_summary(self, summary: dict[str, Any]) -> dict[str, Any]:
+        """summary.json from the episode returns, once episodes.csv is checked to hold exactly
+        what this run wrote (a resumed run's prefix was checked against its checkpoint)."""
+        fh = self._files[EPISODES]
+        fh.flush()
+        if hashlib.sha256(_read_bytes(self.path / EPISODES) or b"").digest() \
+                != self._sha[EPISODES].digest():
+            raise ScnError(f"{self.path / EPISODES} changed while the run trained (another "
+                           f"writer, or an edit); {SUMMARY} was not written")
         summary = {**summary, **episode_stats(self.episode_returns),
                    "episodes": len(self.episode_returns), "status": "finished"}
         atomic_write(self.path / SUMMARY, json.dumps(summary, indent=2).encode())
         return summary
 
     def close(self) -> None:
+        """Close the logs and release the lock (if this writer took it)."""
         for fh in self._files.values():
             fh.close()
         self._files = {}
         if self.tb is not None:
             self.tb.close()
             self.tb = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+
+def _read_bytes(path: Path) -> bytes | None:
+    """A log's bytes, or None when it does not exist."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        return None
+
+
+def _log_size(checkpoint: dict | None, name: str) -> int:
+    return 0 if checkpoint is None else int(checkpoint["logs"].get(name, 0))
+
+
+def log_damage(checkpoint: dict | None, name: str, data: bytes | None) -> str | None:
+    """Why the log ``name`` (its bytes; None: missing) is not as ``checkpoint`` left it, or None.
+
+    A checkpoint records each log's size and (version 2) the sha256 of those bytes: the log must
+    begin with exactly them. Whatever follows was written after the checkpoint (rows of
+    iterations it does not hold, a row torn by a kill) and is cut off on resume. For a
+    checkpoint written before the digests, only what the bytes themselves show is checked: the
+    log is at least that long, and that prefix is whole rows that parse (``_parse_log``); a
+    value edited in place, or rows deleted and as many bytes of rows put back, pass unnoticed.
+    """
+    size = _log_size(checkpoint, name)
+    if size == 0:
+        return None
+    if data is None:
+        return f"{name} is missing (the checkpoint counts {size} bytes of it)"
+    if len(data) < size:
+        return (f"{name} has {len(data)} bytes, fewer than the {size} the checkpoint counts "
+                "(it was cut short)")
+    digest = (checkpoint.get("log_sha256") or {}).get(name)
+    if digest is not None:
+        if hashlib.sha256(data[:size]).hexdigest() != digest:
+            return (f"the first {size} bytes of {name} are not the ones the checkpoint counts "
+                    "(edited, or rows removed or replaced, since)")
+        return None
+    try:
+        _parse_log(name, data[:size])
+    except ValueError as e:
+        return f"{e}, within the {size} bytes the checkpoint counts"
+    return None
+
+
+def _parse_log(name: str, data: bytes) -> list[list[str]]:
+    """The rows of a log (the header first): whole lines, as many fields in every row as in the
+    header, numbers in episodes.csv; a ValueError saying where otherwise."""
+    if not data:
+        return []
+    if not data.endswith(b"\n") or b"\0" in data:
+        raise ValueError(f"{name} ends inside a row" if not data.endswith(b"\n")
+                         else f"{name} holds NUL bytes")
+    try:
+        rows = list(csv.reader(io.StringIO(data.decode())))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise ValueError(f"{name} is not CSV text ({e})") from None
+    header = rows[0]
+    if name == EPISODES and tuple(header) != EPISODE_FIELDS:
+        raise ValueError(f"{name} header {','.join(header)!r} is not {','.join(EPISODE_FIELDS)}")
+    for n, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header) or (name == EPISODES and not all(map(_is_number, row))):
+            raise ValueError(f"{name} line {n} ({','.join(row)!r}) is not a row of "
+                             f"{','.join(header[:3])},...")
+    return rows
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _remove_stale_builds(path: Path) -> None:
@@ -341,6 +515,143 @@ def pid_alive(pid: int) -> bool:
     except PermissionError:  # alive, someone else's
         pass
     return True
+
+
+# -- the run's lock ------------------------------------------------------------------------------
+LOCK_SUFFIX = ".lock"
+LOCKS_ENV = "SCN_RUN_LOCKS"
+"""Environment variable: the tokens (space-separated) of run locks that the process which started
+this one holds for it. A sweep sets it for its training subprocesses, whose runs it has locked."""
+_HELD: dict[str, RunLock] = {}
+"""The run locks this process holds, by real path (a sweep's, which ``InlineExecutor`` trains in
+this very process)."""
+
+
+def lock_path(run_dir: str | os.PathLike) -> Path:
+    """``RUN_DIR.lock``: beside the run directory rather than in it, because it must exist before
+    the directory does (a run is built under a temporary name and renamed into place)."""
+    path = Path(os.path.abspath(run_dir))
+    return path.with_name(path.name + LOCK_SUFFIX)
+
+
+def _holder_text(words: list[str]) -> str:
+    """``pid PID on HOST since TIME`` from a lock file's words (``PID HOST TOKEN TIME``; lock
+    files written before the time have three words)."""
+    if not words:
+        return "another process"  # being taken: the holder writes its line after the flock
+    text = f"pid {words[0]}" + (f" on {words[1]}" if len(words) > 1 else "")
+    return text + (f" since {words[3]}" if len(words) > 3 else "")
+
+
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``RUN_DIR.lock`` (which records the holder's pid,
+    host, a random ``token`` and when it was taken): one writer per run directory, be it a sweep
+    or ``scn train`` (``RunDir`` takes it).
+
+    An ``flock`` rather than a lock file's mere existence, because the kernel drops it with the
+    last process holding it: a killed writer never leaves a stale lock behind, and a lock file
+    found on disk with no holder is simply taken over. ``acquire`` returns None when a live
+    process holds it. The token tells a sweep's training subprocess that its run's lock is held
+    for it (``LOCKS_ENV``), and a Ray node whether it sees the driver's files: only a node that
+    reads this very file finds it there (``scn.experiments.sweep.ray_executor``).
+    """
+
+    def __init__(self, path: Path, fd: int, token: str = ""):
+        self.path, self.fd, self.token = path, fd, token
+
+    @classmethod
+    def acquire(cls, path: Path) -> RunLock | None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(10):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return None
+            # the holder before us may have unlinked the file after we opened it: retry on the
+            # file now at ``path`` so that two lockers never hold different inodes
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                token, since = secrets.token_hex(8), time.strftime("%Y-%m-%dT%H:%M:%S%z")
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()} {socket.gethostname()} {token} {since}\n".encode())
+                lock = cls(path, fd, token)
+                _HELD[os.path.realpath(path)] = lock
+                return lock
+            os.close(fd)
+        raise ScnError(f"could not take the lock {path}")
+
+    @staticmethod
+    def holder(path: Path) -> str:
+        """Who holds it (``pid PID on HOST since TIME``, as the holder wrote it), for messages."""
+        try:
+            return _holder_text(path.read_text().split())
+        except OSError:
+            return "another process"
+
+    @staticmethod
+    def live_holder(path: Path) -> str | None:
+        """Who holds it (as ``holder``) if a live process may, else None; read-only, so that a
+        preview never competes with a sweep for the lock. A holder on another host counts as
+        live (its pid cannot be checked from here)."""
+        try:
+            words = path.read_text().split()
+        except FileNotFoundError:
+            return None
+        except OSError:
+            return "another process"
+        if words and len(words) > 1 and words[1] == socket.gethostname() \
+                and words[0].isdigit() and not pid_alive(int(words[0])):
+            return None
+        return _holder_text(words)
+
+    @staticmethod
+    def held_for_this_process(path: Path) -> bool:
+        """Whether this process may write the run without taking its lock: it holds the lock
+        itself (a sweep training inline), or the process that started it does (a sweep's
+        training subprocess: the token in the lock file is one of ``LOCKS_ENV``'s)."""
+        if os.path.realpath(path) in _HELD:
+            return True
+        tokens = os.environ.get(LOCKS_ENV, "").split()
+        if not tokens:
+            return False
+        try:
+            words = path.read_text().split()
+        except (OSError, UnicodeDecodeError):
+            return False
+        return len(words) > 2 and words[2] in tokens
+
+    @property
+    def held(self) -> bool:
+        return self.fd >= 0
+
+    @classmethod
+    def remove_stale(cls, root: Path) -> int:
+        """Delete every ``*.lock`` under ``root`` that no live process holds; returns how many.
+
+        A killed writer's lock files are harmless (the next writer takes them over) but would
+        stay on disk for runs no later sweep touches."""
+        removed = 0
+        for path in root.rglob("*" + LOCK_SUFFIX):
+            lock = cls.acquire(path)
+            if lock is not None:
+                lock.release()  # unlinks it
+                removed += 1
+        return removed
+
+    def release(self) -> None:
+        if self.fd < 0:
+            return
+        if _HELD.get(os.path.realpath(self.path)) is self:
+            del _HELD[os.path.realpath(self.path)]
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        os.close(self.fd)
+        self.fd = -1
 
 
 # -- paths and readers --------------------------------------------------------------------------

@@ -201,6 +201,8 @@ def test_checkpoint_of_the_trainer_before_the_contract_resumes(serial_run, tmp_p
     doc = serialization.msgpack_restore(latest.read_bytes())
     doc["state"]["generation"] = doc["state"].pop("iteration")
     doc.pop("sha256")  # files of that time had no checksum
+    doc.pop("log_sha256")  # nor digests of the logs
+    doc["version"] = 1
     latest.write_bytes(serialization.msgpack_serialize(doc))
     capsys.readouterr()
     train(RUN, CFG, str(out), resume=True)

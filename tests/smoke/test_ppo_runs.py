@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -142,6 +143,50 @@ def test_resume_of_finished_run_changes_nothing(reference_run, scn_cli):
     res = scn_cli(*train_args(reference_run, extra=("--resume",)))
     assert res.returncode == 0
     assert (reference_run / "summary.json").read_bytes() == before
+
+
+@pytest.mark.parametrize("damage", ["deleted", "bit-flipped"])
+def test_finished_run_with_a_bad_policy_file_gets_it_again_from_its_final_checkpoint(
+        reference_run, tmp_path, scn_cli, damage):
+    run = tmp_path / "run"
+    shutil.copytree(reference_run, run)
+    policy = run / "policy.scn"
+    if damage == "deleted":
+        policy.unlink()
+        res = scn_cli("eval", str(run), "--episodes", "1")
+        assert res.returncode == 2 and "not finished" not in res.stderr
+        assert f"{run} has finished, but its policy.scn is missing: scn train" in res.stderr
+    else:
+        flip(policy)
+        res = scn_cli("eval", str(run), "--episodes", "1")
+        assert res.returncode == 2 and "is not a valid scn policy file" in res.stderr
+        assert "; the run has finished: scn train ... --resume on it writes the file again" \
+            in res.stderr
+    summary = (run / "summary.json").read_bytes()
+    res = scn_cli(*train_args(run, extra=("--resume",)))
+    assert res.returncode == 0, res.stderr
+    (warning,) = res.stderr.strip().splitlines()
+    what = "is missing" if damage == "deleted" else "is corrupt ("
+    assert warning.startswith(f"scn: warning: {policy} {what}")
+    assert warning.endswith("; written again from final.ckpt (the run's end)")
+    assert policy.read_bytes() == (reference_run / "policy.scn").read_bytes()
+    assert (run / "summary.json").read_bytes() == summary
+
+
+def test_finished_run_with_no_policy_and_no_checkpoint_is_refused(reference_run, tmp_path,
+                                                                  scn_cli):
+    run = tmp_path / "run"
+    shutil.copytree(reference_run, run)
+    (run / "policy.scn").unlink()
+    for ckpt in (run / "checkpoints").iterdir():
+        ckpt.unlink()
+    res = scn_cli(*train_args(run, extra=("--resume",)))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert line == (f"scn: error: {run} has finished, but {run / 'policy.scn'} is missing and "
+                    "no intact checkpoint of the run's end is left to write it again from; "
+                    "train the run again into another directory")
+    assert not (run / "policy.scn").exists()
 
 
 def flip(path: Path, n: int = 40) -> None:

@@ -8,6 +8,7 @@ subprocesses keeps each run to a few seconds of start-up.
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -101,7 +102,7 @@ def test_lock_is_exclusive_and_never_stale(tmp_path):
     lock_path = tmp_path / "seed-1.lock"
     lock = RunLock.acquire(lock_path)
     assert lock is not None and RunLock.acquire(lock_path) is None
-    assert RunLock.holder(lock_path).startswith(str(os.getpid()))
+    assert RunLock.holder(lock_path).startswith(f"pid {os.getpid()} on ")
     lock.release()
     assert not lock_path.exists()
     # a lock file left by a dead process holds no flock: it is taken over
@@ -183,6 +184,51 @@ def test_killing_the_sweep_alone_stops_its_training_runs(tmp_path, env):
     rows = progress.read_text().count("\n")
     time.sleep(0.5)
     assert progress.read_text().count("\n") == rows  # nothing is training it any more
+
+
+def test_scn_train_on_a_run_a_sweep_trains_is_refused(tmp_path, env, scn_cli):
+    """The sweep's lock is the run directory's: ``scn train --resume`` on a run a sweep trains
+    gets one line naming the sweep and writes nothing, while the sweep's own training process
+    (told by SCN_RUN_LOCKS that its lock is held for it) goes on."""
+    out = tmp_path / "runs"
+    args = ["sweep", "--envs", ENV, "--policies", "scn-16", "--seeds", "1", "--out", str(out),
+            "--workers", "1", *TINY_FLAGS[:-2], "--budget", "1000000"]
+    sweep = subprocess.Popen([sys.executable, "-m", "scn.cli", *args], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+    run = out / cell("scn-16", 1).run_dir
+    try:
+        wait_for(lambda: logged_iterations(run) >= 2, 240)
+        # the sweep's own command line (its log's first line), resumed
+        header = run.with_name("seed-1.log").read_text().strip().splitlines()[0]
+        res = scn_cli(*header.split(": scn ", 1)[1].split(), "--resume", env=env)
+        at = logged_iterations(run)
+        wait_for(lambda: logged_iterations(run) > at, 60)
+    finally:
+        os.killpg(sweep.pid, signal.SIGKILL)
+        sweep.wait()
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"scn: error: {run} is being written by pid {sweep.pid} on "
+                           f"{socket.gethostname()} since 20")
+    assert logged_iterations(run) > at
+
+
+def logged_iterations(run: Path) -> int:
+    """The whole rows of progress.csv, once checked to be iterations 1, 2, ... once each."""
+    if not (run / "progress.csv").exists():
+        return 0
+    rows = (run / "progress.csv").read_text().splitlines()
+    whole = [r.split(",") for r in rows[1:] if r.count(",") == rows[0].count(",")]
+    assert [int(r[0]) for r in whole] == list(range(1, len(whole) + 1))
+    return len(whole)
+
+
+def wait_for(condition, timeout: float) -> None:
+    deadline = time.time() + timeout
+    while not condition():
+        assert time.time() < deadline, "timed out"
+        time.sleep(0.05)
 
 
 def test_failed_run_is_reported_and_the_others_finish(killed_and_rerun, env, scn_cli):

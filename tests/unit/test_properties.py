@@ -7,25 +7,36 @@
   types either build a config whose fields satisfy the ranges checked in ``__post_init__``
   (restated here, in ``*_RANGES``) or raise a one-line ``ScnError`` naming a field, never another
   exception.
+* The logs of an interrupted run: after any deletions, truncations, edits, torn rows and garbage
+  rows of its CSVs, resume either ends exactly as the uninterrupted run (when a checkpoint's
+  logs are still whole) or refuses in one line and changes nothing.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import shutil
+import tempfile
 import types
 import typing
+from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import event, example, given, settings
 from hypothesis import strategies as st
 
 from scn.envs.ids import split_env_id
 from scn.errors import ScnError
+from scn.fileio import atomic_write
 from scn.policies import PolicySpec, parse_spec
 from scn.policies.specs import ALGOS, MAX_SIZE, default_depth, normalize_spec
-from scn.trainers import RunSpec
-from scn.trainers.base import BACKENDS
+from scn.rundir import EPISODES, LOGS, PROGRESS, read_checkpoint
+from scn.trainers import RunSpec, Trainer, register, train
+from scn.trainers.base import BACKENDS, Iteration, unregister
 from scn.trainers.es import ESConfig
 from scn.trainers.ppo import PPOConfig
 
@@ -226,3 +237,144 @@ def test_es_config_is_valid_or_refused(kwargs):
 @example(kwargs={"env_id": "\n@", "policy": "", "seed": 0, "total_timesteps": 0})
 def test_run_spec_is_valid_or_refused(kwargs):
     _check(RunSpec, kwargs, RUN_RANGES, "")
+
+
+# -- damaged logs of an interrupted run ------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class TallyConfig:
+    """A trainer without an env: each iteration draws up to ``episodes`` returns."""
+
+    episodes: int = 3
+
+
+class TallyLearner:
+    """Deterministic from its seed and its state, and fast: the lifecycle is what is tested."""
+
+    def __init__(self, run: RunSpec, cfg: TallyConfig):
+        self.rng, self.cfg = np.random.default_rng(run.seed), cfg
+        self.total_timesteps = run.total_timesteps
+
+    def done(self, iteration: int, timesteps: int) -> bool:
+        return timesteps >= self.total_timesteps
+
+    def start(self) -> None:
+        pass
+
+    def iterate(self, iteration: int) -> Iteration:
+        returns = 100 * self.rng.normal(size=int(self.rng.integers(0, self.cfg.episodes + 1)))
+        episodes = [(10 * (i + 1), float(r), 10) for i, r in enumerate(returns)]
+        return Iteration(100, episodes, {"loss": float(self.rng.random())}, {})
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": json.dumps(self.rng.bit_generator.state)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = json.loads(state["rng"])
+
+    def save_policy(self, path: Path, metadata: dict[str, Any]) -> None:
+        atomic_write(path, json.dumps(self.rng.bit_generator.state).encode())
+
+    def summary_extra(self, iteration: int) -> dict[str, Any]:
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+TALLY = RunSpec("tally-v0", "linear", 5, 2000, checkpoint_every=3)  # 20 iterations
+UNTIMED = ("wall_time_s", "steps_per_second")
+
+
+def untimed_record(run: Path) -> tuple:
+    """What resume must reproduce: episodes.csv, progress.csv without its timing columns (the
+    last two), the summary without its timings."""
+    progress = [ln.rsplit(b",", 2)[0] for ln in (run / PROGRESS).read_bytes().splitlines()]
+    summary = json.loads((run / "summary.json").read_text())
+    return ((run / EPISODES).read_bytes(), progress,
+            {k: v for k, v in summary.items() if k not in UNTIMED})
+
+
+@pytest.fixture(scope="module")
+def tally_runs(tmp_path_factory):
+    """An uninterrupted tally run and one stopped after iteration 17 (checkpoints at 9, 12, 15,
+    the logs 2 iterations further); the uninterrupted run's record."""
+    register(Trainer("tally", TallyConfig, TallyLearner, ("gymnasium",), "es"))
+    root = tmp_path_factory.mktemp("tally")
+    train(TALLY, TallyConfig(), root / "full")
+
+    def stop(info):
+        if info.timesteps >= 1700:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(TALLY, TallyConfig(), root / "cut", progress=stop)
+    yield root / "cut", untimed_record(root / "full")
+    unregister("tally")
+
+
+@st.composite
+def log_damage(draw) -> list[tuple]:
+    """One or two damages: ``(log, kind, where as a fraction of its length, bytes)``, half of
+    them near the end, where the rows the checkpoints do not count are."""
+    kinds = st.sampled_from(["delete", "truncate", "edit", "torn row", "garbage row"])
+    where = st.one_of(st.floats(0, 1), st.floats(0.8, 1))
+    return draw(st.lists(st.tuples(st.sampled_from(LOGS), kinds, where,
+                                   st.binary(min_size=1, max_size=30)), min_size=1, max_size=2))
+
+
+def damage(run: Path, log: str, kind: str, where: float, junk: bytes) -> None:
+    path = run / log
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    at = int(where * len(data))
+    end_of_row = data.find(b"\n", at) + 1 or len(data)
+    row_start = data.rfind(b"\n", 0, at) + 1
+    if kind == "delete":
+        path.unlink()
+        return
+    data = {"truncate": data[:at],
+            "edit": data[:at] + junk[:1] + data[at + 1:],
+            "torn row": data[:at] + data[end_of_row - 1:],  # the row's end cut off
+            "garbage row": data[:row_start] + junk.replace(b"\n", b"") + b"\n" + data[row_start:],
+            }[kind]
+    path.write_bytes(data)
+
+
+def tree(path: Path) -> dict[str, bytes]:
+    return {p.relative_to(path).as_posix(): p.read_bytes()
+            for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def some_checkpoint_is_whole(cut: Path, damaged: Path) -> bool:
+    """Whether the damaged logs still begin with what one of the checkpoints counts."""
+    for ckpt in (cut / "checkpoints").glob("*.ckpt"):
+        sizes = read_checkpoint(ckpt)["logs"]
+        now = {n: (damaged / n).read_bytes() if (damaged / n).exists() else None for n in LOGS}
+        if all(now[n] is not None and now[n][:s] == (cut / n).read_bytes()[:s]
+               for n, s in sizes.items()):
+            return True
+    return False
+
+
+@settings(max_examples=80, deadline=None, database=None)
+@given(damages=log_damage())
+def test_damaged_logs_resume_exactly_or_are_refused(tally_runs, damages):
+    cut, reference = tally_runs
+    with tempfile.TemporaryDirectory() as tmp:
+        run = Path(tmp) / "run"
+        shutil.copytree(cut, run)
+        for d in damages:
+            damage(run, *d)
+        before, whole = tree(run), some_checkpoint_is_whole(cut, run)
+        try:
+            train(TALLY, TallyConfig(), run, resume=True)
+        except ScnError as e:
+            event("refused")
+            assert not whole, f"refused although a checkpoint's logs are whole: {e}"
+            assert "\n" not in str(e) and str(e).startswith(f"cannot resume {run}")
+            assert tree(run) == before and not list(Path(tmp).glob("*.lock"))
+        else:
+            event("resumed exactly")
+            assert whole, "resumed although no checkpoint's logs are whole"
+            assert untimed_record(run) == reference

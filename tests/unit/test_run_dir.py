@@ -231,3 +231,160 @@ def test_run_directory_is_built_aside_and_renamed_into_place(tmp_path, monkeypat
     with pytest.raises(KeyboardInterrupt):
         RunDir(tmp_path / "other", {"algo": "test"})
     assert not (tmp_path / "other").exists()
+
+
+# -- one writer at a time --------------------------------------------------------------------------
+HOLD = ("import sys, time; from pathlib import Path; from scn.rundir import RunLock; "
+        "lock = RunLock.acquire(Path(sys.argv[1])); print(lock.token, flush=True); time.sleep(60)")
+
+
+@pytest.fixture
+def hold(tmp_path):
+    """``hold()``: ``run.lock`` taken by another live process; ``(its pid, its token)``."""
+    procs = []
+
+    def start():
+        procs.append(subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path / "run.lock")],
+                                      stdout=subprocess.PIPE, text=True))
+        return procs[-1].pid, procs[-1].stdout.readline().strip()
+
+    yield start
+    for proc in procs:
+        proc.kill()
+        proc.wait()
+
+
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path, hold):
+    import socket
+
+    checkpointed_run(tmp_path / "run", saves=2, final=False)
+    pid, _ = hold()
+    before = tree(tmp_path)
+    for resume in (True, False):
+        with pytest.raises(ScnError) as err:
+            RunDir(tmp_path / "run", {"algo": "test"}, resume=resume)
+        message = str(err.value)
+        assert "\n" not in message
+        assert f"is being written by pid {pid} on {socket.gethostname()} since 20" in message
+        assert "nothing was written" in message
+    assert tree(tmp_path) == before
+
+
+def test_a_lock_held_for_this_process_lets_it_write(tmp_path, hold, monkeypatch):
+    """A sweep's training subprocess (its token in SCN_RUN_LOCKS) and a sweep training in this
+    process (InlineExecutor) write the run under the sweep's lock, which stays the sweep's."""
+    from scn.rundir import LOCKS_ENV, RunLock
+
+    _, token = hold()
+    monkeypatch.setenv(LOCKS_ENV, f"0123 {token}")
+    RunDir(tmp_path / "run", {"algo": "test"}).close()
+    assert RunLock.acquire(tmp_path / "run.lock") is None  # still held by the other process
+    monkeypatch.delenv(LOCKS_ENV)
+    with pytest.raises(ScnError, match="is being written by"):
+        RunDir(tmp_path / "run", {"algo": "test"}, resume=True)
+
+    ours = RunLock.acquire(tmp_path / "other.lock")
+    try:
+        RunDir(tmp_path / "other", {"algo": "test"}).close()
+        assert ours.held and (tmp_path / "other.lock").exists()
+    finally:
+        ours.release()
+    RunDir(tmp_path / "other", {"algo": "test"}, resume=True).close()  # free: taken, released
+    assert not (tmp_path / "other.lock").exists()
+
+
+def tree(path):
+    return {p: p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+# -- the logs against the checkpoint ---------------------------------------------------------------
+def logged_run(path):
+    """Two checkpoints (episodes and progress rows before each), then a row neither counts."""
+    run = RunDir(path, {"algo": "test"})
+    run.open_logs(None)
+    for i in (1, 2, 3):
+        run.log_episodes([(10 * i, float(i), 5)])
+        run.log_progress({"iteration": i}, {}, 10 * i)
+        if i < 3:
+            run.save_checkpoint({"iteration": i}, 10 * i)
+    run.close()
+    return path
+
+
+def test_resume_checks_the_logs_against_the_checkpoint(tmp_path, capsys):
+    from scn.rundir import read_checkpoint
+
+    run = logged_run(tmp_path / "run")
+    latest = read_checkpoint(run / "checkpoints" / "latest.ckpt")
+    assert latest["version"] == 2 and set(latest["log_sha256"]) == {"episodes.csv",
+                                                                     "progress.csv"}
+    episodes = run / "episodes.csv"
+    whole = episodes.read_bytes()
+    # an edit after latest.ckpt's offset: cut off, as any row written after it
+    episodes.write_bytes(whole.replace(b"3.0", b"9.0"))
+    rd = RunDir(run, {"algo": "test"}, resume=True)
+    assert rd.load_checkpoint()["timesteps"] == 20 and capsys.readouterr().err == ""
+    rd.close()
+    # an edit before it, after latest-1.ckpt's: resumed from latest-1.ckpt, said on stderr
+    episodes.write_bytes(whole.replace(b"2.0", b"2.5"))
+    rd = RunDir(run, {"algo": "test"}, resume=True)
+    doc = rd.load_checkpoint()
+    (warning,) = capsys.readouterr().err.splitlines()
+    assert doc["timesteps"] == 10 and "latest.ckpt does not match the logs" in warning
+    size = read_checkpoint(run / "checkpoints" / "latest.ckpt")["logs"]["episodes.csv"]
+    assert f"the first {size} bytes of episodes.csv are not the ones" in warning
+    rd.open_logs(doc)
+    rd.close()
+    assert rd.episode_returns == [1.0] and episodes.read_bytes() == whole[:doc["logs"][
+        "episodes.csv"]]
+    # before every checkpoint's: refused, nothing changed
+    episodes.write_bytes(episodes.read_bytes().replace(b"1.0", b"1.5"))
+    before = tree(run)
+    with pytest.raises(ScnError, match="no intact checkpoint matches its logs") as err:
+        RunDir(run, {"algo": "test"}, resume=True).load_checkpoint()
+    assert "\n" not in str(err.value) and tree(run) == before
+
+
+def test_logs_of_a_checkpoint_without_digests_are_checked_for_what_they_show(tmp_path):
+    """Checkpoints written before the digests: a log shorter than the offset, a torn or a
+    garbage row before it is refused; an edited value cannot be told."""
+    from scn.rundir import log_damage
+
+    data = b"timesteps,return,length\n10,1.0,5\n20,2.0,5\n"
+    old = {"logs": {"episodes.csv": len(data)}}
+    assert log_damage(old, "episodes.csv", data + b"30,3") is None  # after the offset: cut
+    assert log_damage(old, "episodes.csv", data.replace(b"2.0", b"2.5")) is None  # unseen
+    assert "missing" in log_damage(old, "episodes.csv", None)
+    assert f"fewer than the {len(data)}" in log_damage(old, "episodes.csv", data[:-3])
+    torn = data.replace(b"10,1.0,5\n", b"10,1.") + b"0,5\n"  # as long, a row torn
+    assert "line 2" in log_damage(old, "episodes.csv", torn)
+    garbage = data.replace(b"10,1.0,5", b"x,\x00,y!!!")
+    assert "NUL" in log_damage(old, "episodes.csv", garbage)
+    assert "line 2" in log_damage(old, "episodes.csv", data.replace(b"10,1.0,5", b"ab,cd,ef"))
+    new = {**old, "log_sha256": {"episodes.csv": "0" * 64}}
+    assert "are not the ones the checkpoint counts" in log_damage(new, "episodes.csv", data)
+
+
+def test_no_checkpoint_left_is_said_on_stderr(tmp_path, capsys):
+    run = logged_run(tmp_path / "run")
+    for ckpt in (run / "checkpoints").iterdir():
+        ckpt.unlink()
+    rd = RunDir(run, {"algo": "test"}, resume=True)
+    assert rd.load_checkpoint() is None
+    rd.close()
+    (warning,) = capsys.readouterr().err.splitlines()
+    assert warning == (f"scn: warning: {run} has no checkpoint (they were deleted, or it was "
+                       "stopped before its first): training it from the start, without the 3 "
+                       "iteration(s) in its progress.csv")
+
+
+def test_the_summary_is_written_only_from_the_logs_this_run_wrote(tmp_path):
+    rd = RunDir(tmp_path / "run", {"algo": "test"})
+    rd.open_logs(None)
+    rd.log_episodes([(10, 1.0, 5)])
+    rd.log_progress({"iteration": 1}, {}, 10)
+    (tmp_path / "run" / "episodes.csv").write_bytes(b"timesteps,return,length\n10,7.0,5\n")
+    with pytest.raises(ScnError, match=r"episodes\.csv changed while the run trained"):
+        rd.write_summary({})
+    rd.close()
+    assert not (tmp_path / "run" / "summary.json").exists()

@@ -401,6 +401,7 @@ def test_preview_says_what_the_sweep_then_does_and_touches_nothing(tmp_path):
              Evaluation("run", (held,)), Evaluation("run", (archived,)))
     sweep = Sweep("s", (done, partial, foreign, killed, archived, held, new), evals)
     before = tree(tmp_path)
+    since = (root / (held.run_dir + ".lock")).read_text().split()[3]
     try:
         runs, ev = preview_sweep(sweep, root, archive)
         assert tree(tmp_path) == before  # the empty checkpoints/ of the killed run is kept too
@@ -413,7 +414,7 @@ def test_preview_says_what_the_sweep_then_does_and_touches_nothing(tmp_path):
         ("refuse", "holds files but no config.json: not a run directory; left as is"),
         ("start", ""),
         ("skip", f"in the archive {archive}"),
-        ("busy", f"locked by {os.getpid()} {socket.gethostname()}"),
+        ("busy", f"locked by pid {os.getpid()} on {socket.gethostname()} since {since}"),
         ("start", "")]
     assert [(p.path, p.action) for p in ev] == [
         (written.output, "skip"), (evals[1].output, "write"), (evals[2].output, "after training"),
@@ -436,7 +437,7 @@ def test_preview_ignores_a_dead_holders_lock_and_refuses_a_root_inside_a_run(tmp
     assert RunLock.live_holder(lock_path) is None
     assert [p.action for p in preview_sweep(Sweep("s", (c,)), tmp_path)[0]] == ["start"]
     lock_path.write_text("999999999 another-host abc\n")  # cannot be checked from here
-    assert RunLock.live_holder(lock_path) == "999999999 another-host"
+    assert RunLock.live_holder(lock_path) == "pid 999999999 on another-host"
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(ScnError, match="inside the run directory"):
         preview_sweep(Sweep("s", (c,)), tmp_path / "sweep")

@@ -113,7 +113,7 @@ def test_the_lock_token_tells_a_node_whether_it_sees_the_driver_s_files(tmp_path
         assert len(lock.token) == 16 and sees_driver_files(str(lock.path), lock.token)
         assert not sees_driver_files(str(lock.path), "0" * 16)
         assert not sees_driver_files(str(tmp_path / "elsewhere.lock"), lock.token)
-        assert RunLock.holder(lock.path).split()[0].isdigit()
+        assert RunLock.holder(lock.path).split()[1] == str(os.getpid())
         assert lock.token not in RunLock.holder(lock.path)
     finally:
         lock.release()

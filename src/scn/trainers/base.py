@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
@@ -295,7 +296,8 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
     """Train the run with the trainer that ``cfg`` configures, into the run directory ``out``.
 
     A new directory is created (an existing one is refused unless ``resume``); ``resume``
-    continues from its last checkpoint, and a finished run returns its summary untouched.
+    continues from its last checkpoint, and a finished run returns its summary untouched
+    (``_finished``: once its policy file is checked).
     """
     trainer = trainer_of(cfg)
     if run.backend not in trainer.backends:
@@ -306,10 +308,7 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
         rundir = RunDir(out, config_doc(trainer, run, cfg), resume=resume)
         try:
             if rundir.finished:
-                try:
-                    return Summary.from_json(read_summary(rundir.path))
-                except ScnError as e:
-                    raise ScnError(f"{rundir.path}: {e}") from e
+                return _finished(run, learner, rundir)
             checkpoint = rundir.load_checkpoint() if resume else None
             return _run(trainer, run, learner, rundir, checkpoint, progress)
         finally:
@@ -363,6 +362,44 @@ def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
         learner.close()
     # resumed runs at different iterations: each on its own (a finished one returns its summary)
     return [train(r, cfg, o, f, progress) for r, o, f in zip(runs, outs, flags, strict=True)]
+
+
+def _finished(run: RunSpec, learner: Learner, rundir: RunDir) -> Summary:
+    """A finished run's summary, once its policy file is checked: a missing or corrupt one is
+    written again from the checkpoint of the run's end (``save_policy`` of the state it was
+    written from: the same bytes), and refused when no such checkpoint is left."""
+    try:
+        summary = Summary.from_json(read_summary(rundir.path))
+    except ScnError as e:
+        raise ScnError(f"{rundir.path}: {e}") from e
+    path = rundir.path / POLICY
+    problem = _policy_problem(path)
+    if problem is None:
+        return summary
+    end = rundir.end_checkpoint(summary.timesteps)
+    if end is None:
+        raise ScnError(f"{rundir.path} has finished, but {problem} and no intact checkpoint of "
+                       "the run's end is left to write it again from; train the run again into "
+                       "another directory")
+    learner.load_state_dict(end[1]["state"])
+    learner.save_policy(path, {"env_id": run.env_id, "timesteps": summary.timesteps})
+    print(f"scn: warning: {problem}; written again from {end[0].name} (the run's end)",
+          file=sys.stderr)
+    return summary
+
+
+def _policy_problem(path: Path) -> str | None:
+    """What is wrong with a finished run's policy file (missing, corrupt), or None."""
+    from scn.policies import read_policy_file
+
+    if not path.is_file():
+        return f"{path} is missing"
+    try:
+        read_policy_file(path)
+    except ScnError as e:
+        cause = e.__cause__ or e
+        return f"{path} is corrupt ({type(cause).__name__}: {cause})"
+    return None
 
 
 def _checkpoint_iteration(checkpoint: dict | None) -> int:

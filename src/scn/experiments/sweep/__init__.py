@@ -8,7 +8,7 @@ directory ``RUNS``::
     RUNS/sweep.json                            the manifest (written first)
     RUNS/<env>/<algo>/<policy>/seed-<n>/       one run directory per cell
     RUNS/<env>/<algo>/<policy>/seed-<n>.log    its stdout/stderr, appended per attempt
-    RUNS/<env>/<algo>/<policy>/seed-<n>.lock   exists while a sweep trains it
+    RUNS/<env>/<algo>/<policy>/seed-<n>.lock   exists while a sweep (or scn train) writes it
     RUNS/evals/<env>/<algo>/<label>/seed-<n>/<module>_<noise>_<std>.json   one per evaluation
 
 (``/`` in env ids becomes ``_``.) The manifest ``sweep.json``::
@@ -37,12 +37,13 @@ with its error line and the others go on, and the sweep ends with a ``ScnError``
 runs. Killing a sweep loses at most each run's work since its last checkpoint.
 
 Two sweeps sharing a runs directory never train the same run at once: the driver holds an
-exclusive ``flock`` on ``seed-<n>.lock`` while the run trains (``locks.py``); a run locked by a
-live process is reported as ``busy`` and left to its owner.
+exclusive ``flock`` on ``seed-<n>.lock`` while the run trains (``scn.rundir.RunLock``, the lock
+``scn train`` takes too); a run locked by a live process is reported as ``busy`` and left to its
+owner, and a ``scn train`` on it is refused.
 
 Modules, by concern: ``grid`` (``Cell``, ``Evaluation``, ``Sweep``), ``manifest`` (sweep.json),
 ``plan`` (what to do with a run directory; ``preview_sweep``, what a sweep would do, for
-``--dry-run``), ``locks``, ``executors`` (local, inline), ``ray_executor`` and ``travel`` (runs
+``--dry-run``), ``executors`` (local, inline), ``ray_executor`` and ``travel`` (runs
 shipped between Ray nodes and the driver), ``scheduler`` (``run_sweep``) and ``evaluations``.
 Every public name is re-exported here.
 """
@@ -79,11 +80,11 @@ from scn.experiments.sweep.grid import (
     non_default_fields,
     with_overrides,
 )
-from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import MANIFEST, load_manifest, write_manifest
 from scn.experiments.sweep.plan import Plan, Preview, in_archive, plan_run, preview_sweep
 from scn.experiments.sweep.ray_executor import RayExecutor
 from scn.experiments.sweep.scheduler import Scheduler, SweepResult, run_sweep
+from scn.rundir import RunLock
 
 __all__ = [
     "EXECUTORS", "MANIFEST", "MANIFEST_FORMAT", "Algo", "Cell", "Echo", "Evaluation",

@@ -2,7 +2,8 @@
 ``close``) and three executors.
 
 * ``LocalExecutor``: ``python -m scn.cli train ...`` subprocesses on this machine, so that a crash
-  takes down that run only; the child inherits the run's lock and dies with the sweep.
+  takes down that run only; the child inherits the run's lock (told so by ``LOCKS_ENV``, the
+  run directory takes no second one) and dies with the sweep.
 * ``RayExecutor`` (``ray_executor.py``): one Ray task per run, each starting the same subprocess
   on a Ray node, which trains into the driver's runs directory where the node sees it and into
   its own scratch directory otherwise, shipping the run back through Ray.
@@ -29,7 +30,7 @@ from typing import Any
 
 from scn.errors import ScnError
 from scn.experiments.sweep.grid import Cell
-from scn.experiments.sweep.locks import RunLock
+from scn.rundir import LOCKS_ENV, RunLock
 
 EXECUTORS: tuple[str, ...] = ("local", "ray", "inline")
 
@@ -124,13 +125,21 @@ def _point_members_to(job: Job) -> None:
                         f"{job.log.name}): ")
 
 
-def run_train_command(args: list[str], log_path: str, die_with_parent: bool = False
-                      ) -> tuple[int, str]:
-    """Run ``python -m scn.cli ARGS`` with output appended to ``log_path``; (status, error line)."""
+def locks_env(tokens: list[str]) -> dict[str, str]:
+    """The environment of a training process whose runs' locks (their ``tokens``) the caller
+    holds for it: ``scn train`` there writes those runs without taking their locks again."""
+    return {**os.environ, LOCKS_ENV: " ".join(tokens)}
+
+
+def run_train_command(args: list[str], log_path: str, die_with_parent: bool = False,
+                      lock_tokens: list[str] | None = None) -> tuple[int, str]:
+    """Run ``python -m scn.cli ARGS`` with output appended to ``log_path``; (status, error line).
+    ``lock_tokens``: of the run locks held for it (``locks_env``)."""
     with open(log_path, "ab") as log:
         _log_header(log, args)
         rc = subprocess.call(train_command(args, die_with_parent), stdout=log,
-                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             env=locks_env(lock_tokens) if lock_tokens else None)
     return rc, "" if rc == 0 else error_line(Path(log_path), rc)
 
 
@@ -190,7 +199,8 @@ class LocalExecutor(Executor):
         # the child inherits the runs' locks, which stay held while it trains
         proc = subprocess.Popen(train_command(args, die_with_parent=True), stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                pass_fds=tuple(j.lock.fd for j in job.jobs))
+                                pass_fds=tuple(j.lock.fd for j in job.jobs),
+                                env=locks_env([j.lock.token for j in job.jobs]))
         self._procs[proc] = (job, log)
 
     def wait(self) -> tuple[Job, Outcome]:

@@ -17,14 +17,15 @@ from scn.errors import ScnError
 from scn.experiments.archive import archived_run
 from scn.experiments.sweep.evaluations import source_dir
 from scn.experiments.sweep.grid import Cell, Sweep
-from scn.experiments.sweep.locks import RunLock
 from scn.rundir import (
     CHECKPOINTS,
     CONFIG,
     SUMMARY,
+    RunLock,
     config_diff,
     is_run_dir,
     last_progress_timesteps,
+    lock_path,
     read_config,
 )
 
@@ -110,7 +111,7 @@ def preview_sweep(sweep: Sweep, root: Path, archive: Path | None = None
     runs, state = [], {}
     for cell in sweep.cells:
         path = root / cell.run_dir
-        holder = RunLock.live_holder(path.with_name(path.name + ".lock"))
+        holder = RunLock.live_holder(lock_path(path))
         if in_archive(cell, path, archive):
             p = Preview(cell.run_dir, "skip", f"in the archive {archive}")
         elif holder is not None:

@@ -104,7 +104,7 @@ def train_on_node(args: list[str], files: str, lock_path: str, token: str, log_p
                               "there or not the driver's): use --ray-files auto or ship", where)
         return
     if shared:
-        rc, err = run_train_command(args, log_path, die_with_parent=True)
+        rc, err = run_train_command(args, log_path, die_with_parent=True, lock_tokens=[token])
         yield travel.Shipment(b"", b"", True, rc, err, where)
         return
     yield from _train_in_scratch(args, resume_from, where, poll_s)

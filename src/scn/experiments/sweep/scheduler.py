@@ -18,10 +18,9 @@ from scn.errors import ScnError
 from scn.experiments.sweep.evaluations import Echo, run_evaluations
 from scn.experiments.sweep.executors import Executor, Job, Outcome
 from scn.experiments.sweep.grid import Cell, Sweep
-from scn.experiments.sweep.locks import RunLock
 from scn.experiments.sweep.manifest import write_manifest
 from scn.experiments.sweep.plan import check_runs_root, in_archive, plan_run
-from scn.rundir import read_summary
+from scn.rundir import RunLock, lock_path, read_summary
 
 
 def remove_temporary_files(run_dir: Path) -> None:
@@ -143,11 +142,11 @@ class Scheduler:
             self.result.skipped += 1
             self.report(index, "skipped", cell, f"(in the archive {self.archive})")
             return None
-        lock_path = path.with_name(path.name + ".lock")
-        lock = RunLock.acquire(lock_path)
+        lock = RunLock.acquire(lock_path(path))
         if lock is None:
             self.result.busy += 1
-            self.report(index, "busy", cell, f"(locked by {RunLock.holder(lock_path)}; left to it)")
+            self.report(index, "busy", cell,
+                        f"(locked by {RunLock.holder(lock_path(path))}; left to it)")
             return None
         plan = plan_run(cell, path)
         if plan.action == "resume":
