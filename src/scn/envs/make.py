@@ -103,8 +103,7 @@ def _register_driving() -> None:
 FAMILIES: list[EnvFamily] = [
     # before "driving": scn/AtlasForwardWalkBulletEnv-v0 is ours too, but a PyBullet env
     EnvFamily("pybullet", lambda i: i.endswith("BulletEnv-v0"), module="pybullet_envs_gymnasium",
-              extra="roboschool", register=lambda: _pybullet().register(),
-              wrap=lambda env: _pybullet().wrap(env)),
+              extra="roboschool", register=lambda: _pybullet().register()),
     EnvFamily("mujoco", lambda i: i.split("-v")[0] in _MUJOCO_NAMES, module="mujoco",
               extra="mujoco", setup=_quiet_mujoco),
     EnvFamily("driving", lambda i: i.startswith("scn/"), register=_register_driving),

@@ -3,7 +3,9 @@
 
 The package's walkers keep Roboschool's robots, observations and reward code on PyBullet; the
 paper's six Roboschool v1 tasks map to ``ROBOSCHOOL_IDS``. Nothing here imports pybullet at module
-import time: the family (``scn.envs.make``) calls ``register`` once an id of it is used.
+import time: ``register`` (which ``import scn.envs`` calls) registers the six ids with string entry
+points, so ``gymnasium.make("HopperBulletEnv-v0")`` works after ``import scn.envs`` and imports
+PyBullet only then.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import contextlib
 import dataclasses
 import os
 import sys
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -44,14 +47,23 @@ BATCHED_ENTRY_POINTS = {env_id: f"scn.envs.pybullet.batched:{env_id.removesuffix
 (``scn.envs.pybullet.batched``; ``ID@batched=False`` builds the package's own robot)."""
 
 
-def register() -> None:
-    """Register the package's ids (its import does), point them at our batched envs, and
-    register the Atlas id; idempotent."""
-    import pybullet_envs_gymnasium  # noqa: F401  (registers HopperBulletEnv-v0, ...)
+# the package's spec of each walker (pybullet_envs_gymnasium/__init__.py): its reward threshold;
+# all five have episodes of at most 1000 steps
+_THRESHOLDS = {"HopperBulletEnv-v0": 2500.0, "Walker2DBulletEnv-v0": 2500.0,
+               "HalfCheetahBulletEnv-v0": 3000.0, "AntBulletEnv-v0": 2500.0,
+               "HumanoidBulletEnv-v0": None}
 
+
+def register() -> None:
+    """Register the six ids with Gymnasium, the package's five built by our batched envs, without
+    importing PyBullet (string entry points); idempotent. The package registers its own entry
+    points when it is first imported: ``scn.envs.pybullet.batched`` calls this again after."""
     for env_id, entry_point in BATCHED_ENTRY_POINTS.items():
-        spec = gym.registry[env_id]
-        if spec.entry_point != entry_point:  # the rest of the package's spec stays
+        spec = gym.registry.get(env_id)
+        if spec is None:
+            gym.register(env_id, entry_point=entry_point, max_episode_steps=1000,
+                         reward_threshold=_THRESHOLDS[env_id])
+        elif spec.entry_point != entry_point:  # the rest of the package's spec stays
             gym.registry[env_id] = dataclasses.replace(spec, entry_point=entry_point)
     if ATLAS_ID not in gym.registry:
         gym.register(ATLAS_ID, entry_point="scn.envs.pybullet.atlas:AtlasForwardWalkBulletEnv",
@@ -74,11 +86,11 @@ def _stdout_to_devnull():
         os.close(devnull)
 
 
-class FirstReset(gym.Wrapper):
-    """Two fixes to the first reset of a PyBullet env, where the package connects its physics
-    client and, for its walkers, loads the robot:
+class FirstReset:
+    """Mixin before a PyBullet env class (ours and the package's walkers): two fixes to its first
+    reset, where the package connects its physics client and, for its walkers, loads the robot:
 
-    * the connection prints on stdout from C; it is silenced;
+    * the connection prints ``argv[0]=`` on stdout from C; it is silenced;
     * a walker adds the floor to the robot's parts only after computing the first observation
       and potential, and every later ``calc_state`` averages the floor's position into the body
       position. The first step of the first episode would then see a spurious progress reward
@@ -87,23 +99,20 @@ class FirstReset(gym.Wrapper):
       on its seed alone.
     """
 
-    def reset(self, **kwargs):
-        u = self.env.unwrapped
-        if getattr(u, "physicsClientId", 0) >= 0:
-            return self.env.reset(**kwargs)
+    floor_in_parts: ClassVar[bool] = True
+    """Whether the robot's parts take in the floor (the package's walkers; our Atlas keeps it
+    apart, and needs the first fix only)."""
+
+    def reset(self, *, seed=None, options=None):
+        if getattr(self, "physicsClientId", 0) >= 0:
+            return super().reset(seed=seed, options=options)
         with _stdout_to_devnull():
-            obs, info = self.env.reset(**kwargs)
-        if hasattr(u, "stadium_scene") and hasattr(u.robot, "calc_state") and \
-                not hasattr(u, "floor"):  # a package walker (our Atlas keeps the floor apart)
-            obs = u.robot.calc_state().astype(np.float32)
-            u.potential = u.robot.calc_potential()
+            obs, info = super().reset(seed=seed, options=options)
+        if self.floor_in_parts:
+            obs = self.robot.calc_state().astype(np.float32)
+            self.potential = self.robot.calc_potential()
         return obs, info
 
 
-def wrap(env: gym.Env) -> gym.Env:
-    """What every env of the family gets."""
-    return FirstReset(env)
-
-
 __all__ = ["ATLAS_ID", "BATCHED_ENTRY_POINTS", "FETCH_COMMAND", "PAPER_NAMES", "ROBOSCHOOL_IDS",
-           "FirstReset", "assets_root", "fetch_roboschool", "is_bullet_id", "register", "wrap"]
+           "FirstReset", "assets_root", "fetch_roboschool", "is_bullet_id", "register"]

@@ -29,7 +29,7 @@ from pybullet_envs_gymnasium.env_bases import MJCFBaseBulletEnv
 from pybullet_envs_gymnasium.robot_locomotors import WalkerBase
 from pybullet_envs_gymnasium.scene_stadium import SinglePlayerStadiumScene
 
-from scn.envs.pybullet import ATLAS_ID
+from scn.envs.pybullet import ATLAS_ID, FirstReset
 from scn.envs.pybullet.assets import atlas_urdf
 from scn.envs.pybullet.batched import BatchedWalker
 
@@ -112,13 +112,14 @@ class BatchedAtlasRobot(BatchedWalker, AtlasRobot):
         return self._parts_xyz[self._head_row, 2]
 
 
-class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
+class AtlasForwardWalkBulletEnv(FirstReset, MJCFBaseBulletEnv):
     """Roboschool's AtlasForwardWalk; see the module docstring."""
 
     electricity_cost = -2.0
     stall_torque_cost = -0.1
     foot_collision_cost = -1.0
     joints_at_limit_cost = -0.2
+    floor_in_parts = False  # the floor is looked up apart (``reset``), not a part of the robot
 
     def __init__(self, render_mode: str | None = None, batched: bool = True):
         # checked here so that a missing or corrupt cache is a one-line error at creation
@@ -143,7 +144,7 @@ class AtlasForwardWalkBulletEnv(MJCFBaseBulletEnv):
         # first reset, so an episode depends on its seed alone, not on the episodes before it
         if self.stateId >= 0:
             self._p.restoreState(self.stateId)
-        obs, info = MJCFBaseBulletEnv.reset(self, seed=seed, options=options)
+        obs, info = super().reset(seed=seed, options=options)  # FirstReset, then the package's
         if self.stateId < 0:
             # the floor's (body, link) ids; the package adds the floor to the robot's parts,
             # which would shift the mean body position, so it is looked up separately here

@@ -22,12 +22,21 @@ package's ids at these classes.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_envs_gymnasium import gym_locomotion_envs as locomotion
-from pybullet_envs_gymnasium import robot_locomotors as robots
+
+from scn.envs.pybullet import FirstReset, register
+from scn.errors import require
+
+with warnings.catch_warnings():  # its import registers its ids over ours: put ours back, quietly
+    warnings.simplefilter("ignore")
+    require("pybullet_envs_gymnasium", "roboschool", "the Roboschool tasks (PyBullet)")
+    import pybullet
+    from pybullet_envs_gymnasium import gym_locomotion_envs as locomotion
+    from pybullet_envs_gymnasium import robot_locomotors as robots
+register()
 
 
 @dataclass(frozen=True)
@@ -238,31 +247,31 @@ class BatchedHumanoid(BatchedWalker, robots.Humanoid):
 
 
 # -- the envs -----------------------------------------------------------------------------------
-class HopperBulletEnv(locomotion.HopperBulletEnv):
+class HopperBulletEnv(FirstReset, locomotion.HopperBulletEnv):
     def __init__(self, render_mode=None, batched: bool = True):
         robot = BatchedHopper() if batched else robots.Hopper()
         locomotion.WalkerBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
 
 
-class Walker2DBulletEnv(locomotion.Walker2DBulletEnv):
+class Walker2DBulletEnv(FirstReset, locomotion.Walker2DBulletEnv):
     def __init__(self, render_mode=None, batched: bool = True):
         robot = BatchedWalker2D() if batched else robots.Walker2D()
         locomotion.WalkerBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
 
 
-class HalfCheetahBulletEnv(locomotion.HalfCheetahBulletEnv):
+class HalfCheetahBulletEnv(FirstReset, locomotion.HalfCheetahBulletEnv):
     def __init__(self, render_mode=None, batched: bool = True):
         robot = BatchedHalfCheetah() if batched else robots.HalfCheetah()
         locomotion.WalkerBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
 
 
-class AntBulletEnv(locomotion.AntBulletEnv):
+class AntBulletEnv(FirstReset, locomotion.AntBulletEnv):
     def __init__(self, render_mode=None, batched: bool = True):
         robot = BatchedAnt() if batched else robots.Ant()
         locomotion.WalkerBaseBulletEnv.__init__(self, robot, render_mode=render_mode)
 
 
-class HumanoidBulletEnv(locomotion.HumanoidBulletEnv):
+class HumanoidBulletEnv(FirstReset, locomotion.HumanoidBulletEnv):
     def __init__(self, render_mode=None, batched: bool = True):
         robot = BatchedHumanoid() if batched else robots.Humanoid()
         locomotion.HumanoidBulletEnv.__init__(self, robot=robot, render_mode=render_mode)
