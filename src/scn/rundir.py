@@ -2,7 +2,8 @@
 
 ```
 DIR/
-  config.json      everything needed to rerun it, plus package version and git commit
+  config.json      everything needed to rerun it, plus package version, git commit and the
+                   environment it ran in (scn.provenance: library versions, CPU, XLA target)
   progress.csv     one row per iteration
   episodes.csv     every finished training episode: timesteps, return, length
   checkpoints/     latest.ckpt (every N iterations), latest-1.ckpt and latest-2.ckpt (the two
@@ -63,7 +64,7 @@ from typing import Any
 import numpy as np
 
 import scn
-from scn import fileio
+from scn import fileio, provenance
 from scn.errors import ScnError
 from scn.fileio import atomic_write, dump_checked, load_checked
 
@@ -82,8 +83,9 @@ LOGS = (PROGRESS, EPISODES)
 KEEP = 3
 """Checkpoints kept: latest.ckpt and the KEEP - 1 before it (latest-1.ckpt, ...)."""
 EPISODE_FIELDS = ("timesteps", "return", "length")
-# config keys that may differ between the original run and its resumption
-_VOLATILE = ("scn_version", "git_commit")
+# config keys that may differ between the original run and its resumption: the code and the
+# environment (``environment_note`` reports the latter)
+_VOLATILE = ("scn_version", "git_commit", provenance.KEY, provenance.RESUMED)
 
 
 def git_commit() -> str | None:
@@ -118,6 +120,16 @@ def config_diff(stored: dict, expected: dict, defaults: dict | None = None) -> l
                   and old.get(k) != new.get(k)
                   and not (k not in old and k in base and base[k] == new.get(k)))
     return [f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in keys]
+
+
+def environment_note(stored: dict, current: dict | None = None) -> str:
+    """``another environment (mujoco 4.0.1 there, 4.2.0 now, ...)`` when the environment
+    recorded in the run config ``stored`` differs from ``current`` (this process's by default);
+    empty when they agree or the run predates the record. Not a settings difference
+    (``config_diff``), but worth saying wherever a run is resumed or reused."""
+    diff = provenance.environment_diff(stored.get(provenance.KEY),
+                                       current or provenance.environment())
+    return f"another environment ({', '.join(diff)})" if diff else ""
 
 
 def episode_stats(returns: list[float]) -> dict[str, float]:
@@ -176,7 +188,8 @@ class RunDir:
 
     def __init__(self, path: str | os.PathLike, config: dict[str, Any], resume: bool = False):
         self.path = Path(path)
-        self.config = {**config, "scn_version": scn.__version__, "git_commit": git_commit()}
+        self.config = {**config, "scn_version": scn.__version__, "git_commit": git_commit(),
+                       provenance.KEY: provenance.environment()}
         self.ckpt_dir = self.path / CHECKPOINTS
         self.latest = self.ckpt_dir / "latest.ckpt"
         self.older = [self.ckpt_dir / f"latest-{i}.ckpt" for i in range(1, KEEP)]
@@ -192,6 +205,8 @@ class RunDir:
         try:
             if not resume:
                 self._create()
+            elif not self.finished:
+                self._note_environment()
         except BaseException:
             self.close()
             raise
@@ -239,6 +254,20 @@ class RunDir:
         if diff:
             raise ScnError(f"cannot resume {self.path}: it was started with other settings "
                            f"({', '.join(diff[:4])})")
+
+    def _note_environment(self) -> None:
+        """Resuming in another environment than the run's: say so on stderr, and add this one
+        to config.json's ``resumed_environments`` (once), so that the record holds every
+        environment that computed part of the run. Under the writer lock."""
+        stored = read_config(self.path)
+        note = environment_note(stored, self.config[provenance.KEY])
+        if not note:
+            return
+        print(f"scn: warning: resuming {self.path} in {note}", file=sys.stderr)
+        resumed = stored.get(provenance.RESUMED) or []
+        if self.config[provenance.KEY] not in resumed:
+            stored = {**stored, provenance.RESUMED: [*resumed, self.config[provenance.KEY]]}
+            atomic_write(self.path / CONFIG, json.dumps(stored, indent=2, sort_keys=True).encode())
 
     @property
     def finished(self) -> bool:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from scn.errors import ScnError, require
 from scn.experiments import metrics
-from scn.experiments.report import atari, figures, html, markdown, settings
+from scn.experiments.report import atari, environments, figures, html, markdown, settings
 from scn.experiments.report.aggregates import aggregate_rows
 from scn.experiments.report.load import Eval, Inventory, Run, load_inventory
 from scn.experiments.report.params import param_counts
@@ -127,11 +127,12 @@ def _curves(data: _Data) -> _Section | None:
 
 
 def _settings(data: _Data) -> _Section | None:
-    """The settings that differ from the defaults, and the code, of the finished runs."""
+    """The settings that differ from the defaults, the code and the environments of the
+    finished runs."""
     if not data.settings:
         return None
-    return _Section(markdown.section_settings(data.settings,
-                                              settings.commit_counts(data.inv.runs)),
+    text = markdown.section_settings(data.settings, settings.commit_counts(data.inv.runs))
+    return _Section("\n\n".join(filter(None, (text, environments.paragraph(data.inv.runs)))),
                     [_Table("settings", data.settings)])
 
 
@@ -280,6 +281,7 @@ def write_report(runs_dir: Path, out_dir: Path, *, reps: int = metrics.BOOTSTRAP
                               + [k[2] for k in keys])
     cells = settings.settings_rows(inv.runs)
     inv.notes.extend(settings.mixed_notes(cells))
+    inv.notes.extend(environments.task_notes(inv.runs))
     if reference is not None and not isinstance(reference, str | Path):
         reference = pick_reference([Path(c) for c in reference], inv.runs)
     data = _Data(inv, training_rows(inv, params), reps, seed,

@@ -23,6 +23,7 @@ from scn.rundir import (
     SUMMARY,
     RunLock,
     config_diff,
+    environment_note,
     is_run_dir,
     last_progress_timesteps,
     lock_path,
@@ -32,7 +33,8 @@ from scn.rundir import (
 
 @dataclass(frozen=True)
 class Plan:
-    """What to do with a cell's run directory: skip, start, resume, or refuse (with why)."""
+    """What to do with a cell's run directory: skip, start, resume, or refuse (with why; a run
+    to skip or resume that was made in another environment says so, ``rundir.environment_note``)."""
 
     action: Literal["skip", "start", "resume", "refuse"]
     reason: str = ""
@@ -44,7 +46,9 @@ def plan_run(cell: Cell, path: Path, tidy: bool = True) -> Plan:
 
     A run with a matching ``config.json`` and no summary is resumed (the trainer starts it again
     from its first step when it has no checkpoint yet). A setting added after the run was
-    started matches when the cell leaves it at its default.
+    started matches when the cell leaves it at its default. The environment (library versions,
+    CPU) is no setting: a run made in another one is skipped or resumed all the same, and the
+    plan's reason names the differences.
     """
     if not path.exists():
         return Plan("start")
@@ -68,9 +72,23 @@ def plan_run(cell: Cell, path: Path, tidy: bool = True) -> Plan:
     if diff:
         return Plan("refuse", "it was started with other settings (" + ", ".join(diff[:3]) +
                     (", ..." if len(diff) > 3 else "") + "); left as is")
+    note = environment_note(stored)
     if (path / SUMMARY).is_file():
-        return Plan("skip")
-    return Plan("resume")
+        return Plan("skip", note)
+    return Plan("resume", note)
+
+
+def with_note(what: str, note: str) -> str:
+    """``what`` and, when there is one, ``; note``."""
+    return f"{what}; {note}" if note else what
+
+
+def archive_note(cell: Cell, archive: Path) -> str:
+    """``rundir.environment_note`` of the archive's copy of ``cell``'s run (``in_archive``)."""
+    try:
+        return environment_note(read_config(archive / cell.run_dir))
+    except ScnError:
+        return ""
 
 
 def check_runs_root(root: Path) -> None:
@@ -113,17 +131,19 @@ def preview_sweep(sweep: Sweep, root: Path, archive: Path | None = None
         path = root / cell.run_dir
         holder = RunLock.live_holder(lock_path(path))
         if in_archive(cell, path, archive):
-            p = Preview(cell.run_dir, "skip", f"in the archive {archive}")
+            p = Preview(cell.run_dir, "skip", with_note(f"in the archive {archive}",
+                                                        archive_note(cell, archive)))
         elif holder is not None:
             p = Preview(cell.run_dir, "busy", f"locked by {holder}")
         else:
             plan = plan_run(cell, path, tidy=False)
             if plan.action == "skip":
-                p = Preview(cell.run_dir, "skip", "finished earlier")
+                p = Preview(cell.run_dir, "skip", with_note("finished earlier", plan.reason))
             elif plan.action == "resume":
                 logged = last_progress_timesteps(path)
-                p = Preview(cell.run_dir, "resume", f"logged {logged or 0:,} of "
-                            f"{cell.total_timesteps:,} steps; resumes from its last checkpoint")
+                p = Preview(cell.run_dir, "resume", with_note(
+                    f"logged {logged or 0:,} of {cell.total_timesteps:,} steps; resumes from its "
+                    "last checkpoint", plan.reason))
             else:
                 p = Preview(cell.run_dir, plan.action, plan.reason)
         runs.append(p)

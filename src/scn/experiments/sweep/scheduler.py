@@ -19,7 +19,13 @@ from scn.experiments.sweep.evaluations import Echo, run_evaluations
 from scn.experiments.sweep.executors import Executor, Job, Outcome
 from scn.experiments.sweep.grid import Cell, Sweep
 from scn.experiments.sweep.manifest import write_manifest
-from scn.experiments.sweep.plan import check_runs_root, in_archive, plan_run
+from scn.experiments.sweep.plan import (
+    archive_note,
+    check_runs_root,
+    in_archive,
+    plan_run,
+    with_note,
+)
 from scn.rundir import RunLock, lock_path, read_summary
 
 
@@ -140,7 +146,9 @@ class Scheduler:
         path = self.root / cell.run_dir
         if in_archive(cell, path, self.archive):
             self.result.skipped += 1
-            self.report(index, "skipped", cell, f"(in the archive {self.archive})")
+            where = f"in the archive {self.archive}"
+            self.report(index, "skipped", cell,
+                        f"({with_note(where, archive_note(cell, self.archive))})")
             return None
         lock = RunLock.acquire(lock_path(path))
         if lock is None:
@@ -155,7 +163,8 @@ class Scheduler:
             lock.release()
             if plan.action == "skip":
                 self.result.skipped += 1
-                self.report(index, "skipped", cell, "(finished earlier)")
+                self.report(index, "skipped", cell,
+                            f"({with_note('finished earlier', plan.reason)})")
             else:
                 self.result.failed.append((cell.run_dir, plan.reason))
                 self.report(index, "failed", cell, plan.reason)
