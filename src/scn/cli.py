@@ -504,7 +504,7 @@ class EvalCmd:
                "module": self.module, "stochastic": self.stochastic,
                "action_noise": self.action_noise,
                "obs_noise": self.obs_noise, "episodes": self.episodes, "mean_return": res.mean,
-               "std_return": res.std, "returns": res.returns}
+               "std_return": res.std, "returns": res.returns, **environment_json(config)}
         if self.json:
             print(json.dumps(out, indent=2))
         else:
@@ -512,6 +512,61 @@ class EvalCmd:
             print(f"{config['env_id']} {config['policy']} ({self.module}): return "
                   f"{res.mean:.1f} +- {res.std:.1f} over {self.episodes} episodes "
                   f"({mode}action noise {self.action_noise}, obs noise {self.obs_noise})")
+            print("\n".join(environment_lines(config)))
+
+
+def environment_json(config: dict) -> dict:
+    """``scn eval --json``'s record of where the run was trained and what differs now."""
+    from scn import provenance
+
+    return {"trained_in": config.get(provenance.KEY),
+            "environment_now": provenance.environment(),
+            "environment_differs": provenance.environment_diff(config.get(provenance.KEY),
+                                                               provenance.environment())}
+
+
+def environment_lines(config: dict) -> list[str]:
+    """Where the run was trained (``config.json``'s environment) and what differs here."""
+    from scn import provenance
+
+    doc = environment_json(config)
+    lines = [f"trained in: {provenance.describe(doc['trained_in'])}"]
+    if doc["environment_differs"]:
+        lines.append("evaluated in another environment: " + ", ".join(doc["environment_differs"]))
+    return lines
+
+
+@dataclass(frozen=True)
+class VerifyCmd:
+    """Replay the first iterations of a run (finished, or archived by scn archive) from its
+    config and seed in a temporary directory, and compare the replay's logs (and its state,
+    where the run kept a checkpoint there) with the recorded ones. Prints where they first
+    differ and the recorded environment entries (library versions, CPU) that differ from this
+    one. Nothing is written into RUN_DIR. Exit code 0: identical; 1: they differ; 2: bad input.
+    """
+
+    run_dir: tyro.conf.Positional[str]
+    """A run directory."""
+    iterations: int = 3
+    """Iterations (PPO / ACKTR updates, ES generations) to replay, from the first."""
+    all: bool = False
+    """Replay the whole run (then policy.scn and summary.json are compared too)."""
+    json: bool = False
+    """Print JSON."""
+
+    def run(self, given: Mapping[str, frozenset[str]] | None = None) -> None:
+        from dataclasses import asdict
+
+        from scn.verify import report_lines, verify
+
+        result = verify(self.run_dir, self.iterations, self.all)
+        if self.json:
+            print(json.dumps({**asdict(result), "identical": result.identical}, indent=2))
+        else:
+            print("\n".join(report_lines(result)))
+        if not result.identical:
+            _flush_stdout()
+            sys.exit(1)
 
 
 # -- sweeps and experiment sets (scn.experiments.sweep / sets) ---------------------------------
@@ -849,6 +904,7 @@ def commands() -> Any:
     return (
         Annotated[train, tyro.conf.subcommand("train")]  # type: ignore
         | Annotated[EvalCmd, tyro.conf.subcommand("eval")]
+        | Annotated[VerifyCmd, tyro.conf.subcommand("verify")]
         | Annotated[ParamsCmd, tyro.conf.subcommand("params")]
         | Annotated[DemoCmd, tyro.conf.subcommand("demo")]
         | Annotated[sweep, tyro.conf.subcommand("sweep")]  # type: ignore

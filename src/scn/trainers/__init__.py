@@ -1,7 +1,8 @@
 """Trainers behind one contract (``scn.trainers.base``): PPO, ES, and whatever is registered.
 
 ``train(RunSpec(...), PPOConfig(), out)`` trains one run; ``train_seeds`` several seeds of one run
-(one XLA program for JAX-native envs); ``trainers()`` lists the registry.
+(one XLA program for JAX-native envs); ``train_first`` a run's first iterations (``scn verify``);
+``trainers()`` lists the registry.
 """
 
 from scn.trainers.base import (
@@ -12,9 +13,10 @@ from scn.trainers.base import (
     get_trainer,
     register,
     train,
+    train_first,
     train_seeds,
     trainers,
 )
 
 __all__ = ["ProgressInfo", "RunSpec", "Summary", "Trainer", "get_trainer", "register", "train",
-           "train_seeds", "trainers"]
+           "train_first", "train_seeds", "trainers"]

@@ -354,6 +354,39 @@ def train(run: RunSpec, cfg: Any, out: str | Path, resume: bool = False,
         learner.close()
 
 
+def train_first(run: RunSpec, cfg: Any, out: str | Path, iterations: int) -> Summary:
+    """The first ``iterations`` iterations of the run, into the new run directory ``out``, as
+    ``train`` would run them: the same learner with the same budget (PPO anneals its learning
+    rate over the whole budget), stopped early, then checkpointed (``final.ckpt``) and summarised.
+    ``scn verify`` replays a recorded run's beginning with it."""
+    trainer = trainer_of(cfg)
+    if run.backend not in trainer.backends:
+        raise ScnError(f"{trainer.name} supports the backends {', '.join(trainer.backends)}, "
+                       f"not {run.backend!r}")
+    learner = _FirstIterations(trainer.make_learner(run, cfg), iterations)
+    try:
+        rundir = RunDir(out, config_doc(trainer, run, cfg))
+        try:
+            return _run(trainer, run, learner, rundir, None, None)
+        finally:
+            rundir.close()
+    finally:
+        learner.close()
+
+
+class _FirstIterations:
+    """A learner that is done after ``iterations`` iterations (or when it says so itself)."""
+
+    def __init__(self, learner: Learner, iterations: int):
+        self._learner, self._iterations = learner, iterations
+
+    def done(self, iteration: int, timesteps: int) -> bool:
+        return iteration >= self._iterations or self._learner.done(iteration, timesteps)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._learner, name)
+
+
 def train_seeds(runs: list[RunSpec], cfg: Any, outs: list[str | Path],
                 resume: bool | list[bool] = False,
                 progress: Progress | None = None,
