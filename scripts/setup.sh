@@ -1,5 +1,8 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) and install scn with the test extras. Idempotent.
+# Create .venv (if missing) and install scn with the test extras at the versions pinned in
+# requirements.lock, those docs/results.md names for the results archive (docs/usage.md,
+# "Installing"; bash scripts/lock.sh refreshes it). Idempotent: an existing .venv is moved to
+# the pins. PYTHON picks the interpreter of a new .venv (default python3; the lock is for 3.11).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # System packages of the tests: headless OpenGL for MuJoCo's renderer (EGL on Mesa's software
@@ -18,6 +21,12 @@ if [ ${#missing[@]} -gt 0 ]; then
     echo "setup: the render and browser tests need ${missing[*]} (Debian packages)" >&2
   fi
 fi
-[ -x .venv/bin/python ] || python3 -m venv .venv
+[ -x .venv/bin/python ] || "${PYTHON:-python3}" -m venv .venv
+version=$(.venv/bin/python -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+if [ "$version" != 3.11 ]; then
+  echo "setup.sh: warning: .venv has Python $version; requirements.lock was resolved for 3.11" \
+       "(the archive's): a pin may not install, and numbers may differ" >&2
+fi
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[dev]'
+.venv/bin/python -m pip install -q -r requirements.lock
+.venv/bin/python -m pip install -q --no-deps -e .
