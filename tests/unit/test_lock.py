@@ -22,7 +22,7 @@ def lock_pins() -> dict[str, str]:
 def test_lock_pins_the_versions_the_docs_name_for_the_archive():
     pins = lock_pins()
     assert {k: pins.get(k) for k in ("mujoco", "jax", "jaxlib", "gymnasium")} == {
-        "mujoco": "4.0.1", "jax": "0.10.2", "jaxlib": "0.10.2", "gymnasium": "1.4.0"}
+        "mujoco": "4.2.0", "jax": "0.10.2", "jaxlib": "0.10.2", "gymnasium": "1.4.0"}
     assert "torch" not in pins  # a benchmark peer, not part of the product
 
 
