@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Create .venv (if missing) and install scn with the test extras at the versions pinned in
-# requirements.lock, those docs/results.md names for the results archive (docs/usage.md,
+# requirements.lock, those the results archive was made with (docs/usage.md,
 # "Installing"; bash scripts/lock.sh refreshes it). Idempotent: an existing .venv is moved to
 # the pins. PYTHON picks the interpreter of a new .venv (default python3; the lock is for 3.11).
 set -euo pipefail
@@ -15,8 +15,11 @@ if command -v dpkg >/dev/null; then
 fi
 if [ ${#missing[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+    # a failure here must not stop the install of scn itself: only those tests need them
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+        apt-get install -y -qq "${missing[@]}" >/dev/null; } ||
+      echo "setup: apt-get could not install ${missing[*]}: the render and browser tests" \
+           "need them" >&2
   else
     echo "setup: the render and browser tests need ${missing[*]} (Debian packages)" >&2
   fi

@@ -24,7 +24,7 @@ WANT = dataclasses.replace(ATARI_PPO, **TINY)
 RUN = ["--seed", "0", "--checkpoint-every", "1", *FLAGS]
 GRID = ["--envs", *ENVS, "--seeds", "0", "--budget", "32", "--checkpoint-every", "1", *FLAGS]
 SWEEP = ["sweep", "--algos", "ppo", "--policies", "cnn-scn-8", *GRID]
-VOLATILE = ("scn_version", "git_commit")
+VOLATILE = ("scn_version", "git_commit", "environment", "resumed_environments")
 
 
 def cell(env: str) -> Cell:
@@ -32,7 +32,7 @@ def cell(env: str) -> Cell:
 
 
 def settings(run_dir) -> dict:
-    """A run's ``config.json`` less the keys that name the code."""
+    """A run's ``config.json`` less the keys that name the code and its environment."""
     doc = json.loads((run_dir / CONFIG).read_text())
     return {k: v for k, v in doc.items() if k not in VOLATILE}
 
